@@ -1,0 +1,26 @@
+"""mpmx: implicit, large-deformation GIMP material point method on FEniCSx.
+
+Python entry points::
+
+    import mpmx
+    result = mpmx.run("input_data.json")   # a RunResult: summary values and output paths
+"""
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+__all__ = ["run", "__version__"]
+
+
+def run(input_path, *, output_dir=None, quiet: bool = False, comm=None):
+    """Run the problem described by ``input_path`` (an AMPSSIE-style ``input_data.json``).
+
+    Returns a :class:`mpmx.simulation.RunResult`. Raises :class:`mpmx.errors.InputError` on bad
+    input (before any output is written) and :class:`mpmx.errors.SolverError` when an increment
+    cannot be solved even at the minimum size.
+    """
+    from mpmx.config import load_config
+    from mpmx.simulation import simulate
+
+    config = load_config(input_path)
+    return simulate(config, output_dir=output_dir, quiet=quiet, comm=comm)
