@@ -1,0 +1,58 @@
+"""GIMP state as a struct of numpy arrays (no per-point objects).
+
+Every array has the GIMP count ``N`` as its first axis. Lengths in m, volumes in m^3, stresses in Pa.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+
+@dataclass
+class GimpState:
+    """The converged state of all GIMPs at the start of an increment."""
+
+    x: np.ndarray  # (N, 3) centre, current
+    X0: np.ndarray  # (N, 3) centre, initial (for the displacement output)
+    l: np.ndarray  # (N, 3) half-widths of the axis-aligned domain, current
+    l0: np.ndarray  # (N, 3) half-widths, initial
+    v: np.ndarray  # (N,) volume, current
+    v0: np.ndarray  # (N,) volume, initial
+    F: np.ndarray  # (N, 3, 3) deformation gradient (total, from the initial state)
+    be: np.ndarray  # (N, 3, 3) elastic left Cauchy-Green tensor
+    sigma: np.ndarray  # (N, 3, 3) Cauchy stress
+    material: np.ndarray  # (N,) int, index into the material list
+    gid: np.ndarray  # (N,) int64, global id, fixed for the whole run
+
+    @property
+    def size(self) -> int:
+        return self.x.shape[0]
+
+    def copy(self) -> "GimpState":
+        return replace(self, **{f.name: getattr(self, f.name).copy() for f in fields(self)})
+
+
+def fill_block(origin, extent, h: float, per_cell: int = 2, material: int = 0) -> GimpState:
+    """GIMPs filling the box ``[origin, origin + extent]`` on a regular grid.
+
+    ``per_cell`` GIMPs per cell edge of size ``h``: spacing ``h / per_cell``, half-width
+    ``h / (2 per_cell)`` (h/4 for the default 2x2x2 per cell). The extent must be a whole
+    number of spacings (checked by the input validation); it is rounded here.
+    """
+    origin = np.asarray(origin, dtype=float)
+    extent = np.asarray(extent, dtype=float)
+    spacing = h / per_cell
+    counts = np.maximum(np.rint(extent / spacing).astype(np.int64), 1)
+    axes = [origin[d] + spacing * (np.arange(counts[d]) + 0.5) for d in range(3)]
+    zz, yy, xx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+    x = np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
+    n = x.shape[0]
+    half = np.full((n, 3), 0.5 * spacing)
+    volume = np.full(n, spacing**3)
+    eye = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    return GimpState(
+        x=x, X0=x.copy(), l=half, l0=half.copy(), v=volume, v0=volume.copy(),
+        F=eye, be=eye.copy(), sigma=np.zeros((n, 3, 3)),
+        material=np.full(n, material, dtype=np.int64), gid=np.arange(n, dtype=np.int64),
+    )
