@@ -1,0 +1,98 @@
+"""The ``mpmx`` command line.
+
+::
+
+    mpmx run input_data.json [--output-dir DIR] [--quiet]
+    mpmx --version
+
+Exit statuses: 0 done, 1 unexpected error (with a traceback), 2 bad input or bad command line,
+3 solver failure, 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import traceback
+from typing import Sequence
+
+import mpmx
+from mpmx.errors import InputError, SolverError
+
+EXIT_OK, EXIT_UNEXPECTED, EXIT_INPUT, EXIT_SOLVER, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with its ``run`` subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="mpmx", description="Implicit GIMP material point method on FEniCSx.")
+    parser.add_argument("--version", action="version", version=f"mpmx {mpmx.__version__}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    run = commands.add_parser("run", help="run the problem described by an input_data.json",
+                              description="Run the problem described by INPUT.")
+    run.add_argument("input", metavar="INPUT", help="the input file (input_data.json)")
+    run.add_argument("--output-dir", metavar="DIR", default=None,
+                     help="write the results here instead of the input's 'output directory'")
+    run.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    return parser
+
+
+def quiet_logging() -> None:
+    """Keep library INFO chatter (dolfinx JIT, FFCx, UFL) off the terminal."""
+    logging.getLogger().setLevel(logging.WARNING)
+    for name in ("ffcx", "UFL", "ufl", "dolfinx"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from mpmx.config import load_config
+
+    # Validate first: bad input is reported at once, before the slow dolfinx import.
+    load_config(args.input)
+    mpmx.run(args.input, output_dir=args.output_dir, quiet=args.quiet)
+    return EXIT_OK
+
+
+def _report(prefix: str, exc: BaseException) -> None:
+    """``mpmx: <prefix>: <message>`` on stderr; further lines of the message indented."""
+    message = str(exc).replace("\n", "\n  ")
+    print(f"mpmx: {prefix}: {message}", file=sys.stderr)
+
+
+def _abort_if_parallel() -> None:
+    """Abort every rank of a parallel run so that none waits forever in a collective."""
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        return
+    if MPI.COMM_WORLD.size > 1:
+        sys.stderr.flush()
+        MPI.COMM_WORLD.Abort(EXIT_UNEXPECTED)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``mpmx`` console script; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # usage error (2), --help or --version (0)
+        return exc.code if isinstance(exc.code, int) else EXIT_INPUT
+    quiet_logging()
+    try:
+        return _run(args)
+    except InputError as exc:
+        _report("error", exc)
+        return EXIT_INPUT
+    except SolverError as exc:
+        _report("solver failure", exc)
+        return EXIT_SOLVER
+    except KeyboardInterrupt:
+        print("mpmx: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception:
+        traceback.print_exc()
+        _abort_if_parallel()
+        return EXIT_UNEXPECTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,342 @@
+"""Read ``input_data.json``, check it against the schema, fill the defaults, find the files.
+
+:func:`load_config` returns a plain nested dict keyed exactly as the JSON file (block -> key ->
+value) with every optional key filled in. Every problem in the file is collected and reported
+in one :class:`~mpmx.errors.InputError`, one problem per line, each starting with its key path.
+Loading never creates or touches the output folder.
+"""
+from __future__ import annotations
+
+import difflib
+import json
+import math
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable
+
+from mpmx.errors import InputError
+
+if TYPE_CHECKING:
+    from mpmx.config.schema import Key
+
+# mpmx.config.schema is imported inside the functions, not here: mpmx.config imports this
+# module, and a schema already imported would make `python -m mpmx.config.schema` warn.
+
+_INVALID: Any = object()  # stands in for a value that failed its check (already reported)
+
+
+# ------------------------------------------------------------------------------------------
+# Public API
+# ------------------------------------------------------------------------------------------
+
+def load_config(path: str | os.PathLike) -> dict[str, Any]:
+    """Load and validate the input file ``path``.
+
+    Returns the blocks as nested dicts with defaults filled (an absent ``"Rigid body"`` is
+    ``None``), ``"Rigid body"."geometry"`` and ``"Output Data"."output directory"`` as absolute
+    paths (str), and ``"_input_path"`` / ``"_input_dir"`` (absolute :class:`~pathlib.Path`).
+    Raises :class:`~mpmx.errors.InputError` listing every problem found.
+    """
+    from mpmx.config.schema import SCHEMA, Key
+
+    input_path = Path(os.path.abspath(Path(path).expanduser()))
+    data = _read_json(input_path)
+    if not isinstance(data, dict):
+        raise InputError(f"{input_path}: the top level must be a JSON object {{...}}, "
+                         f"got {_show(data)}")
+    errors: list[str] = []
+    config = _check_object(data, Key("object", "input file", fields=SCHEMA), "", errors)
+    _resolve_refs(config, config)
+    _check_mesh_cells(config, errors)
+    _check_gimps_inside_mesh(config, errors)
+    _check_layer_count(config, errors)
+    _resolve_paths(config, input_path.parent, errors)
+    if errors:
+        raise InputError("\n".join(errors))
+    config["_input_path"] = input_path
+    config["_input_dir"] = input_path.parent
+    return config
+
+
+def resolve_file(name: str | os.PathLike, input_dir: str | os.PathLike, *,
+                 key: str = "file") -> Path:
+    """Find the file ``name``: as is when absolute, else in ``input_dir``, then in the
+    package's meshes folder. ``key`` names the input key in the error message.
+
+    Raises :class:`~mpmx.errors.InputError` naming ``key`` and the places looked in.
+    """
+    found, message = _locate(name, Path(input_dir), key)
+    if found is None:
+        raise InputError(message)
+    return found
+
+
+def meshes_dir() -> Path:
+    """The folder of the STL files shipped with mpmx (package ``mpmx.meshes``)."""
+    import mpmx.meshes
+
+    return Path(mpmx.meshes.__file__).parent
+
+
+# ------------------------------------------------------------------------------------------
+# Reading
+# ------------------------------------------------------------------------------------------
+
+class _JsonObject(dict):
+    """A parsed JSON object that remembers the keys given more than once."""
+
+    duplicates: tuple[str, ...] = ()
+
+
+def _object_pairs(pairs: list[tuple[str, Any]]) -> _JsonObject:
+    obj = _JsonObject(pairs)
+    if len(obj) < len(pairs):
+        seen: set[str] = set()
+        obj.duplicates = tuple(dict.fromkeys(k for k, _ in pairs if k in seen or seen.add(k)))
+    return obj
+
+
+def _read_json(path: Path) -> Any:
+    """Parse the file, turning every reading or syntax problem into an InputError."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{path}: input file not found") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder, not an input file") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") \
+            from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the input file: {exc.strerror or exc}") from None
+    try:
+        return json.loads(text, object_pairs_hook=_object_pairs)
+    except json.JSONDecodeError as exc:
+        trailing_comma = exc.doc[:exc.pos].rstrip().endswith(",") and \
+            exc.doc[exc.pos:exc.pos + 1] in ("}", "]")
+        hint = " (a comma before the closing bracket?)" if trailing_comma else ""
+        raise InputError(f"{path}: malformed JSON at line {exc.lineno}, column {exc.colno}: "
+                         f"{exc.msg}{hint}") from None
+    except RecursionError:
+        raise InputError(f"{path}: malformed JSON: nested too deeply") from None
+
+
+# ------------------------------------------------------------------------------------------
+# Checking one value against its Key
+# ------------------------------------------------------------------------------------------
+
+def _join(where: str, name: str) -> str:
+    return f"{where}.{name}" if where else name
+
+
+def _show(value: Any) -> str:
+    """A value as the user wrote it in JSON, shortened."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "NaN" if math.isnan(value) else ("Infinity" if value > 0 else "-Infinity")
+    if isinstance(value, dict):
+        return "an object {...}"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check(value: Any, key: Key, where: str, errors: list[str]) -> Any:
+    """The checked, normalised value, or _INVALID after recording the problem in ``errors``."""
+    if key.kind == "object":
+        return _check_object(value, key, where, errors)
+    if key.kind == "list":
+        return _check_list(value, key, where, errors)
+    try:
+        return _check_scalar(value, key)
+    except ValueError as exc:
+        errors.append(f"{where}: {exc}")
+        return _INVALID
+
+
+def _check_scalar(value: Any, key: Key) -> Any:
+    """Normalise a number, integer or string; ValueError with the message when bad."""
+    from mpmx.config.schema import describe_type
+
+    bad = ValueError(f"expected {describe_type(key)}, got {_show(value)}")
+    if key.kind in ("number", "integer"):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        try:
+            x = float(value)
+        except OverflowError:
+            raise bad from None
+        if not math.isfinite(x) or (key.kind == "integer" and not x.is_integer()):
+            raise bad
+        result: int | float = int(value) if key.kind == "integer" else x
+        if key.range is not None and not key.range.contains(result):
+            raise bad
+        return result
+    if not isinstance(value, str):
+        raise bad
+    if key.kind == "choice" and value not in key.choices:
+        raise ValueError(f"{bad}{_suggest(value, key.choices)}")
+    if key.kind == "path" and (not value.strip() or
+                               not value.lower().endswith(key.suffix.lower())):
+        raise bad
+    return value
+
+
+def _check_object(value: Any, key: Key, where: str, errors: list[str]) -> Any:
+    """Check an object's keys (unknown, duplicate, missing) and each value; fill defaults."""
+    if not isinstance(value, dict):
+        errors.append(f"{where}: expected an object {{...}}, got {_show(value)}")
+        return _INVALID
+    noun = "block" if not where else "key"
+    for name in getattr(value, "duplicates", ()):
+        errors.append(f"{_join(where, name)}: {noun} given more than once")
+    checked: dict[str, Any] = {}
+    for name, sub_value in value.items():
+        if name in key.fields:
+            checked[name] = _check(sub_value, key.fields[name], _join(where, name), errors)
+        else:
+            errors.append(f"{_join(where, name)}: unknown {noun}{_suggest(name, key.fields)}")
+    for name, sub in key.fields.items():
+        if name in checked:
+            continue
+        if sub.required:
+            errors.append(f"{_join(where, name)}: required {noun} is missing")
+        else:
+            checked[name] = _default(sub, _join(where, name), errors)
+    return {name: checked[name] for name in key.fields if name in checked}
+
+
+def _check_list(value: Any, key: Key, where: str, errors: list[str]) -> Any:
+    if not isinstance(value, list) or not value:
+        errors.append(f"{where}: expected a non-empty list [...], got {_show(value)}")
+        return _INVALID
+    return [_check(item, key.item, f"{where}[{i}]", errors) for i, item in enumerate(value)]
+
+
+def _default(key: Key, where: str, errors: list[str]) -> Any:
+    """The default of an absent optional key; an object default ``{}`` is filled in full."""
+    if key.kind == "object" and key.default is not None:
+        return _check_object(dict(key.default), key, where, errors)
+    return key.default
+
+
+def _suggest(name: str, known: Iterable[str]) -> str:
+    """``; did you mean 'x'?`` for the closest known name (case-insensitive), else the list."""
+    by_lower = {k.lower(): k for k in known}
+    close = difflib.get_close_matches(name.lower(), list(by_lower), n=1, cutoff=0.6)
+    if close:
+        return f"; did you mean '{by_lower[close[0]]}'?"
+    return " (expected one of " + ", ".join(f"'{k}'" for k in by_lower.values()) + ")"
+
+
+def _resolve_refs(node: Any, root: dict[str, Any]) -> None:
+    """Replace defaults that point at another key (:class:`Ref`) by that key's value."""
+    from mpmx.config.schema import Ref
+
+    if not isinstance(node, dict):
+        return
+    for name, value in node.items():
+        if isinstance(value, Ref):
+            target = root.get(value.block)
+            node[name] = target.get(value.key, _INVALID) if isinstance(target, dict) else _INVALID
+        else:
+            _resolve_refs(value, root)
+
+
+# ------------------------------------------------------------------------------------------
+# Checks across keys
+# ------------------------------------------------------------------------------------------
+
+def _block(config: dict[str, Any], name: str) -> dict[str, Any]:
+    value = config.get(name)
+    return value if isinstance(value, dict) else {}
+
+
+def _valid(*values: Any) -> bool:
+    return all(v is not _INVALID and v is not None for v in values)
+
+
+def _check_mesh_cells(config: dict[str, Any], errors: list[str]) -> None:
+    """Each domain size must be a whole number (>= 1) of cells of ``dx refined``."""
+    from mpmx.config.schema import GEOMETRY_RTOL
+
+    mesh = _block(config, "Mesh")
+    dx = mesh.get("dx refined")
+    for a in "xyz":
+        size = mesh.get(f"domain size {a}")
+        if not _valid(dx, size):
+            continue
+        cells = size / dx
+        if round(cells) < 1 or abs(cells - round(cells)) > GEOMETRY_RTOL * cells:
+            errors.append(f"Mesh.domain size {a}: {size:.10g} is not a whole number of cells "
+                          f"of 'dx refined' = {dx:.10g} ({cells:.10g} cells)")
+
+
+def _check_gimps_inside_mesh(config: dict[str, Any], errors: list[str]) -> None:
+    """The box filled with GIMPs must lie inside the mesh box."""
+    from mpmx.config.schema import GEOMETRY_RTOL
+
+    mesh, gimps = _block(config, "Mesh"), _block(config, "Initial GIMP distribution")
+    where = "Initial GIMP distribution.Initial GIMP distribution"
+    for a in "xyz":
+        lo, size = mesh.get(f"domain origin {a}"), mesh.get(f"domain size {a}")
+        start, extent = gimps.get(f"Initial GIMP distribution origin {a}"), \
+            gimps.get(f"Initial GIMP distribution {a}")
+        if not _valid(lo, size, start, extent):
+            continue
+        hi, end = lo + size, start + extent
+        tol = GEOMETRY_RTOL * max(size, abs(lo), abs(hi))
+        span = f"the mesh spans [{lo:.10g}, {hi:.10g}] in {a}"
+        if start < lo - tol:
+            errors.append(f"{where} origin {a}: the GIMPs start at {start:.10g}, outside the "
+                          f"mesh: {span}")
+        if end > hi + tol:
+            errors.append(f"{where} {a}: the GIMPs span [{start:.10g}, {end:.10g}], beyond the "
+                          f"mesh: {span}")
+
+
+def _check_layer_count(config: dict[str, Any], errors: list[str]) -> None:
+    material = _block(config, "Material")
+    count, layers = material.get("number of layers"), material.get("layers")
+    if _valid(count, layers) and count != len(layers):
+        errors.append(f"Material.number of layers: {count}, but 'layers' has {len(layers)} "
+                      f"entr{'y' if len(layers) == 1 else 'ies'}")
+
+
+# ------------------------------------------------------------------------------------------
+# Files and folders
+# ------------------------------------------------------------------------------------------
+
+def _locate(name: str | os.PathLike, input_dir: Path, key: str) -> tuple[Path | None, str]:
+    """The file found (or None) and the message to give when it is not."""
+    wanted = Path(name).expanduser()
+    if wanted.is_absolute():
+        candidates = [wanted]
+    else:
+        candidates = [input_dir / wanted, meshes_dir() / wanted]
+    for candidate in candidates:
+        if candidate.is_file():
+            return Path(os.path.abspath(candidate)), ""
+    if wanted.is_absolute():
+        return None, f"{key}: file '{name}' not found"
+    return None, (f"{key}: file '{name}' not found in the input file's folder {input_dir} "
+                  f"nor in the mpmx meshes folder {meshes_dir()}")
+
+
+def _resolve_paths(config: dict[str, Any], input_dir: Path, errors: list[str]) -> None:
+    """Rigid body geometry -> absolute file path; output directory -> absolute folder path."""
+    rigid = config.get("Rigid body")
+    if isinstance(rigid, dict) and _valid(rigid.get("geometry")):
+        found, message = _locate(rigid["geometry"], input_dir, "Rigid body.geometry")
+        if found is None:
+            errors.append(message)
+        else:
+            rigid["geometry"] = str(found)
+    output = _block(config, "Output Data")
+    if _valid(output.get("output directory")):
+        folder = Path(output["output directory"]).expanduser()
+        output["output directory"] = os.path.normpath(input_dir / folder)

@@ -1,0 +1,305 @@
+"""The input file: the tutorial's input_data.json loads as is; every bad input names its key."""
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable
+
+import pytest
+
+from mpmx.config import load_config, resolve_file
+from mpmx.config import loader
+from mpmx.config.schema import SCHEMA, Key, Ref, schema_markdown
+from mpmx.errors import InputError
+
+ROOT = Path(__file__).resolve().parents[1]
+TUTORIAL = ROOT / "examples" / "contact_cube" / "input_data.json"
+STL = "solid cube\nendsolid cube\n"  # only its existence is checked when loading
+
+
+@pytest.fixture
+def tutorial() -> dict[str, Any]:
+    """The tutorial's input, as parsed JSON."""
+    return json.loads(TUTORIAL.read_text())
+
+
+def write_case(folder: Path, data: Any, *, stl: bool = True) -> Path:
+    """Write ``data`` as folder/input_data.json (str data verbatim) and a cube.stl beside it."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "input_data.json"
+    path.write_text(data if isinstance(data, str) else json.dumps(data, indent=4))
+    if stl:
+        (folder / "cube.stl").write_text(STL)
+    return path
+
+
+def problems(path: Path) -> list[str]:
+    """The lines of the InputError that loading ``path`` must raise."""
+    with pytest.raises(InputError) as info:
+        load_config(path)
+    return str(info.value).splitlines()
+
+
+# --- the tutorial -------------------------------------------------------------------------
+
+def test_tutorial_loads_and_defaults_are_filled(tmp_path: Path, tutorial: dict) -> None:
+    config = load_config(write_case(tmp_path, tutorial))
+
+    assert config["_input_path"] == tmp_path / "input_data.json"
+    assert config["_input_dir"] == tmp_path
+    assert config["Mesh"] == {"domain size x": 0.8, "domain size y": 0.8, "domain size z": 0.8,
+                              "dx refined": 0.4, "domain origin x": 0.0,
+                              "domain origin y": 0.0, "domain origin z": 0.0}
+    gimps = config["Initial GIMP distribution"]
+    assert gimps["GIMPs per element"] == 2
+    assert [gimps[f"Initial GIMP distribution origin {a}"] for a in "xyz"] == [0.0, 0.0, 0.0]
+    assert config["Boundary conditions"]["pos z-plane"] == "free"
+    assert config["Boundary conditions"]["neg z-plane"] == "roller"
+    assert config["Boundary conditions"]["z dof"] == "free"
+    layer = config["Material"]["layers"][0]
+    assert layer["assigned material properties"] == {"E": 1e6, "nu": 0.0}
+    rigid = config["Rigid body"]
+    assert rigid["geometry"] == str(tmp_path / "cube.stl")
+    assert rigid["prescribed displacement x"] == 0.0
+    assert rigid["prescribed displacement z"] == -0.2
+    assert rigid["normal penalty factor"] == 1000.0
+    assert isinstance(rigid["normal penalty factor"], float)
+    solver = config["Solver"]
+    assert solver["number of increments"] == 20
+    assert (solver["tolerance"], solver["max iterations"], solver["ghost factor"],
+            solver["linear solver"], solver["max increment cuts"]) == (1e-9, 20, 1.0, "auto", 8)
+    output = config["Output Data"]
+    assert output["text data"] == "contact cube"
+    assert output["output directory"] == str(tmp_path / "output")
+    assert output["output every"] == 1
+    assert not (tmp_path / "output").exists()  # loading creates nothing
+
+
+@pytest.mark.skipif(not any((d / "cube.stl").is_file()
+                            for d in (TUTORIAL.parent, ROOT / "meshes")),
+                    reason="cube.stl is not shipped yet")
+def test_tutorial_example_loads_in_place() -> None:
+    config = load_config(TUTORIAL)
+    assert Path(config["Rigid body"]["geometry"]).is_file()
+
+
+def test_absent_optional_blocks(tmp_path: Path, tutorial: dict) -> None:
+    for name in ("Boundary conditions", "Rigid body", "Output Data"):
+        del tutorial[name]
+    config = load_config(write_case(tmp_path, tutorial, stl=False))
+    assert config["Rigid body"] is None
+    assert set(config["Boundary conditions"].values()) == {"free"}
+    assert config["Output Data"] == {"vtu data": "yes", "vtk data": "yes", "text data": "none",
+                                     "output directory": str(tmp_path / "output"),
+                                     "output every": 1}
+
+
+def test_gimp_origin_defaults_to_mesh_origin(tmp_path: Path, tutorial: dict) -> None:
+    tutorial["Mesh"].update({"domain origin x": 1.0, "domain origin y": -2, "domain origin z": 3})
+    tutorial["Initial GIMP distribution"]["Initial GIMP distribution origin z"] = 3.4
+    tutorial["Initial GIMP distribution"]["Initial GIMP distribution z"] = 0.4
+    gimps = load_config(write_case(tmp_path, tutorial))["Initial GIMP distribution"]
+    assert [gimps[f"Initial GIMP distribution origin {a}"] for a in "xyz"] == [1.0, -2.0, 3.4]
+
+
+def test_integral_float_is_an_integer(tmp_path: Path, tutorial: dict) -> None:
+    tutorial["Solver"]["number of increments"] = 20.0
+    value = load_config(write_case(tmp_path, tutorial))["Solver"]["number of increments"]
+    assert value == 20 and isinstance(value, int)
+
+
+def test_paths_relative_to_the_input_folder(tmp_path: Path, tutorial: dict,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "bodies").mkdir()
+    (tmp_path / "bodies" / "punch.stl").write_text(STL)
+    tutorial["Rigid body"]["geometry"] = "../bodies/punch.stl"
+    tutorial["Output Data"]["output directory"] = "../results"
+    monkeypatch.chdir(ROOT)  # the current folder plays no part
+    config = load_config(write_case(tmp_path / "case", tutorial, stl=False))
+    assert config["Rigid body"]["geometry"] == str(tmp_path / "bodies" / "punch.stl")
+    assert config["Output Data"]["output directory"] == str(tmp_path / "results")
+
+
+def test_geometry_falls_back_to_the_meshes_folder(tmp_path: Path, tutorial: dict,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    shipped = tmp_path / "meshes"
+    shipped.mkdir()
+    (shipped / "cube.stl").write_text(STL)
+    monkeypatch.setattr(loader, "meshes_dir", lambda: shipped)
+    config = load_config(write_case(tmp_path / "case", tutorial, stl=False))
+    assert config["Rigid body"]["geometry"] == str(shipped / "cube.stl")
+
+
+def test_resolve_file(tmp_path: Path) -> None:
+    (tmp_path / "a.stl").write_text(STL)
+    assert resolve_file("a.stl", tmp_path) == tmp_path / "a.stl"
+    assert resolve_file(tmp_path / "a.stl", "/nowhere") == tmp_path / "a.stl"
+    with pytest.raises(InputError) as info:
+        resolve_file("b.stl", tmp_path, key="Rigid body.geometry")
+    message = str(info.value)
+    assert message.startswith("Rigid body.geometry: file 'b.stl' not found")
+    assert str(tmp_path) in message and str(loader.meshes_dir()) in message
+
+
+# --- bad input: one problem each ----------------------------------------------------------
+
+def _set(block: str, key: str, value: Any) -> Callable[[dict], None]:
+    def edit(data: dict) -> None:
+        data[block][key] = value
+    return edit
+
+
+def _set_property(key: str, value: Any) -> Callable[[dict], None]:
+    def edit(data: dict) -> None:
+        data["Material"]["layers"][0]["assigned material properties"][key] = value
+    return edit
+
+
+def _rename(block: str, old: str, new: str) -> Callable[[dict], None]:
+    def edit(data: dict) -> None:
+        data[block][new] = data[block].pop(old)
+    return edit
+
+
+E_PATH = "Material.layers[0].assigned material properties.E"
+NU_PATH = "Material.layers[0].assigned material properties.nu"
+GIMP = "Initial GIMP distribution"
+
+BAD = {
+    "missing block": (lambda d: d.pop("Mesh"), "Mesh: required block is missing"),
+    "missing key": (lambda d: d["Solver"].pop("number of increments"),
+                    "Solver.number of increments: required key is missing"),
+    "misspelt key": (_rename("Mesh", "dx refined", "dx refine"),
+                     "Mesh.dx refine: unknown key; did you mean 'dx refined'?"),
+    "misspelt block": (lambda d: d.update({"Solvers": d.pop("Solver")}),
+                       "Solvers: unknown block; did you mean 'Solver'?"),
+    "missing STL": (_set("Rigid body", "geometry", "no_such_body.stl"),
+                    "Rigid body.geometry: file 'no_such_body.stl' not found"),
+    "not an STL": (_set("Rigid body", "geometry", "cube.obj"),
+                   "Rigid body.geometry: expected a non-empty string ending in '.stl'"),
+    "zero dx": (_set("Mesh", "dx refined", 0), "Mesh.dx refined: expected a number > 0, got 0"),
+    "negative dx": (_set("Mesh", "dx refined", -0.4),
+                    "Mesh.dx refined: expected a number > 0, got -0.4"),
+    "negative E": (_set_property("E", -1.0), f"{E_PATH}: expected a number > 0, got -1.0"),
+    "nu = 0.5": (_set_property("nu", 0.5),
+                 f"{NU_PATH}: expected a number > -1 and < 0.5, got 0.5"),
+    "NaN": (_set_property("E", math.nan), f"{E_PATH}: expected a number > 0, got NaN"),
+    "Infinity": (_set_property("E", math.inf), f"{E_PATH}: expected a number > 0, got Infinity"),
+    "bool for number": (_set("Mesh", "domain size x", True),
+                        "Mesh.domain size x: expected a number > 0, got true"),
+    "string for number": (_set("Mesh", "domain size x", "0.8"),
+                          "Mesh.domain size x: expected a number > 0, got '0.8'"),
+    "non-integral integer": (_set("Solver", "number of increments", 2.5),
+                             "Solver.number of increments: expected an integer >= 1, got 2.5"),
+    "wrong choice": (_set("Boundary conditions", "neg x-plane", "rollers"),
+                     "Boundary conditions.neg x-plane: expected one of 'roller', 'free', "
+                     "got 'rollers'; did you mean 'roller'?"),
+    "wrong solver": (_set("Solver", "linear solver", "petsc"),
+                     "Solver.linear solver: expected one of 'auto', 'mumps', 'superlu_dist', "
+                     "'petsc-lu', 'cg-gamg', got 'petsc'"),
+    "block not an object": (lambda d: d.update({"Mesh": 5}),
+                            "Mesh: expected an object {...}, got 5"),
+    "empty layers": (_set("Material", "layers", []),
+                     "Material.layers: expected a non-empty list [...], got a list of 0"),
+    "layer count": (_set("Material", "number of layers", 2),
+                    "Material.number of layers: 2, but 'layers' has 1 entry"),
+    "domain not whole cells": (_set("Mesh", "domain size x", 0.9),
+                               "Mesh.domain size x: 0.9 is not a whole number of cells of "
+                               "'dx refined' = 0.4"),
+    "domain below one cell": (_set("Mesh", "domain size y", 0.2),
+                              "Mesh.domain size y: 0.2 is not a whole number of cells"),
+    "GIMPs beyond mesh": (_set(GIMP, "Initial GIMP distribution z", 1.0),
+                          f"{GIMP}.Initial GIMP distribution z: the GIMPs span [0, 1], beyond "
+                          "the mesh: the mesh spans [0, 0.8] in z"),
+    "GIMPs before mesh": (_set(GIMP, "Initial GIMP distribution origin x", -0.4),
+                          f"{GIMP}.Initial GIMP distribution origin x: the GIMPs start at -0.4, "
+                          "outside the mesh"),
+    "GIMPs per element": (_set(GIMP, "GIMPs per element", 9),
+                          f"{GIMP}.GIMPs per element: expected an integer between 1 and 8, "
+                          "got 9"),
+}
+
+
+@pytest.mark.parametrize("edit, expected", BAD.values(), ids=BAD.keys())
+def test_bad_input_names_the_key(tmp_path: Path, tutorial: dict, edit: Callable[[dict], None],
+                                 expected: str) -> None:
+    edit(tutorial)
+    found = problems(write_case(tmp_path, tutorial))
+    assert any(line.startswith(expected) for line in found), found
+    assert not (tmp_path / "output").exists()
+
+
+def test_domain_size_within_tolerance_is_whole(tmp_path: Path, tutorial: dict) -> None:
+    tutorial["Mesh"].update({"domain size x": 0.3, "dx refined": 0.1,
+                             "domain size y": 0.7, "domain size z": 0.7000000000001})
+    tutorial[GIMP].update({f"Initial GIMP distribution {a}": 0.3 for a in "xyz"})
+    load_config(write_case(tmp_path, tutorial))
+
+
+def test_malformed_json_gives_line_and_column(tmp_path: Path) -> None:
+    path = write_case(tmp_path, '{\n    "Mesh": {\n        "dx refined": 0.4\n        "x": 1\n')
+    [line] = problems(path)
+    assert line.startswith(f"{path}: malformed JSON at line 4, column 9:")
+
+
+def test_trailing_comma_hint(tmp_path: Path) -> None:
+    [line] = problems(write_case(tmp_path, '{"Mesh": {"dx refined": 0.4,}}'))
+    assert "line 1, column 29" in line and "comma before the closing bracket" in line
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    path = tmp_path / "nothing.json"
+    assert problems(path) == [f"{path}: input file not found"]
+
+
+def test_top_level_not_an_object(tmp_path: Path) -> None:
+    [line] = problems(write_case(tmp_path, "[1, 2]"))
+    assert "the top level must be a JSON object" in line
+
+
+def test_duplicate_key(tmp_path: Path, tutorial: dict) -> None:
+    text = json.dumps(tutorial).replace('"dx refined": 0.4', '"dx refined": 0.4, "dx refined": 4')
+    assert "Mesh.dx refined: key given more than once" in problems(write_case(tmp_path, text))
+
+
+def test_several_errors_reported_together(tmp_path: Path, tutorial: dict) -> None:
+    bad = copy.deepcopy(tutorial)
+    bad["Mesh"]["dx refine"] = bad["Mesh"].pop("dx refined")
+    bad["Material"]["layers"][0]["assigned material properties"]["nu"] = 0.5
+    bad["Solver"]["solve type"] = "dynamic"
+    bad["Output Data"]["vtu data"] = True
+    bad["Rigid body"]["geometry"] = "missing.stl"
+    found = problems(write_case(tmp_path, bad))
+    expected = ["Mesh.dx refine:", "Mesh.dx refined:", NU_PATH + ":", "Solver.solve type:",
+                "Output Data.vtu data:", "Rigid body.geometry:"]
+    assert len(found) == len(expected), found
+    for start in expected:
+        assert sum(line.startswith(start) for line in found) == 1, (start, found)
+
+
+# --- the schema table and its documentation -----------------------------------------------
+
+def _all_keys(fields: dict[str, Key], where: str = ""):
+    for name, key in fields.items():
+        path = f"{where}.{name}" if where else name
+        yield path, key
+        yield from _all_keys(key.fields, path)
+        if key.item is not None:
+            yield from _all_keys(key.item.fields, path + "[]")
+
+
+def test_every_default_passes_its_own_check() -> None:
+    for path, key in _all_keys(SCHEMA):
+        assert key.description, path
+        if key.required or key.kind in ("object", "list") or isinstance(key.default, Ref):
+            continue
+        assert loader._check_scalar(key.default, key) == key.default, path
+
+
+def test_docs_are_up_to_date() -> None:
+    docs = ROOT / "docs" / "input_format.md"
+    assert docs.read_text() == schema_markdown(), (
+        "docs/input_format.md is stale: run `python -m mpmx.config.schema > "
+        "docs/input_format.md`")
