@@ -1,0 +1,79 @@
+"""Rigid bodies from STL surfaces (trimesh): placement, prescribed motion, closest-point queries."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from mpmx.errors import InputError
+
+
+class RigidBody:
+    """A closed triangulated surface moved rigidly by a prescribed translation.
+
+    The surface is kept at its placed (initial) position; a query at time ``t`` shifts the points
+    by minus the body's translation instead of moving the surface, so trimesh's BVH is built once.
+    """
+
+    def __init__(self, surface: trimesh.Trimesh, total_displacement, name: str = "rigid body"):
+        self.surface = surface
+        self.total_displacement = np.asarray(total_displacement, dtype=float)
+        self.name = name
+        self.translation = np.zeros(3)  # current rigid translation from the placed position
+
+    @classmethod
+    def from_stl(cls, path: str | Path, total_displacement, key: str = "Rigid body.geometry"):
+        path = Path(path)
+        try:
+            surface = trimesh.load(path, force="mesh")
+        except Exception as exc:  # trimesh raises many kinds
+            raise InputError(f"{key}: cannot read STL file {path}: {exc}") from None
+        if not isinstance(surface, trimesh.Trimesh) or len(surface.faces) == 0:
+            raise InputError(f"{key}: {path} holds no triangles")
+        surface.merge_vertices()
+        if not surface.is_watertight:
+            raise InputError(f"{key}: {path} is not a closed surface (not watertight)")
+        if surface.volume < 0:
+            surface.invert()
+        return cls(surface, total_displacement, name=path.stem)
+
+    def place_on_top(self, top_z: float) -> None:
+        """Translate the surface vertically so its lowest point sits at ``top_z`` (x, y as given)."""
+        shift = np.array([0.0, 0.0, top_z - self.surface.bounds[0, 2]])
+        self.surface.apply_translation(shift)
+
+    def move_to(self, t: float) -> None:
+        """Place the body at pseudo-time ``t`` in [0, 1] of its ramped prescribed displacement."""
+        self.translation = t * self.total_displacement
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """(nv, 3) current vertex positions."""
+        return self.surface.vertices + self.translation
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.surface.faces
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) current axis-aligned bounding box."""
+        return self.surface.bounds + self.translation
+
+    @property
+    def lowest_point(self) -> float:
+        return float(self.bounds[0, 2])
+
+    def near(self, points: np.ndarray, margin: float) -> np.ndarray:
+        """Broad phase: boolean (n,) for points within ``margin`` of the bounding box."""
+        lo, hi = self.bounds
+        return np.all((points >= lo - margin) & (points <= hi + margin), axis=1)
+
+    def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closest surface points (n, 3) and outward unit normals there (n, 3)."""
+        if len(points) == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        local = points - self.translation
+        closest, _, tri = trimesh.proximity.closest_point(self.surface, local)
+        return closest + self.translation, self.surface.face_normals[tri]

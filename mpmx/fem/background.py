@@ -1,0 +1,167 @@
+"""Background hexahedral mesh on dolfinx 0.5.2 and the PETSc linear algebra around it.
+
+Dof numbering of the global system is dolfinx's: vector Q1, block size 3, dof = 3 * block + comp.
+The point arithmetic works on structured node/cell ids (:mod:`mpmx.grid`); the tables here map
+them to dolfinx's (reordered) numbering.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import dolfinx
+import dolfinx.fem
+import dolfinx.fem.petsc
+import dolfinx.mesh
+import ufl
+
+from mpmx.forms.ghost import ghost_penalty_form
+from mpmx.grid import StructuredGrid
+
+for _name in ("ffcx", "UFL", "FFCX", "dolfinx"):
+    logging.getLogger(_name).setLevel(logging.WARNING)
+
+#: ``"neg x-plane"`` etc. -> (axis, side) with side 0 the minimum face, 1 the maximum face.
+PLANES = {f"{s} {a}-plane": (i, j) for i, a in enumerate("xyz") for j, s in enumerate(("neg", "pos"))}
+
+
+class Background:
+    """dolfinx box mesh of hexahedra matching ``grid``, its vector Q1 space and dof tables."""
+
+    def __init__(self, grid: StructuredGrid, comm: MPI.Comm = MPI.COMM_WORLD):
+        self.grid = grid
+        self.comm = comm
+        t0 = time.perf_counter()
+        self.mesh = dolfinx.mesh.create_box(
+            comm, [grid.origin, grid.upper], [int(n) for n in grid.n], dolfinx.mesh.CellType.hexahedron)
+        self.V = dolfinx.fem.VectorFunctionSpace(self.mesh, ("Lagrange", 1))
+        self.bs = self.V.dofmap.index_map_bs
+        imap = self.V.dofmap.index_map
+        self.num_blocks = imap.size_local + imap.num_ghosts
+        self.num_dofs = self.bs * self.num_blocks
+
+        # structured node id -> dolfinx dof block
+        X = self.V.tabulate_dof_coordinates()[: self.num_blocks]
+        node_ijk = np.rint((X - grid.origin) / grid.h).astype(np.int64)
+        self.node_block = np.full(grid.num_nodes, -1, dtype=np.int64)
+        self.node_block[grid.node_id(node_ijk)] = np.arange(self.num_blocks)
+
+        # structured cell id -> dolfinx local cell
+        tdim = self.mesh.topology.dim
+        cmap = self.mesh.topology.index_map(tdim)
+        self.num_cells_local = cmap.size_local + cmap.num_ghosts
+        gdofs = self.mesh.geometry.dofmap.array.reshape(-1, 8)[: self.num_cells_local]
+        mid = self.mesh.geometry.x[gdofs].mean(axis=1)
+        cell_ijk = np.floor((mid - grid.origin) / grid.h).astype(np.int64)
+        self.cell_local = np.full(grid.num_cells, -1, dtype=np.int64)
+        self.cell_local[grid.cell_id(cell_ijk)] = np.arange(self.num_cells_local)
+
+        # ghost penalty: one compiled form, the face selection carried by DG0 indicators
+        self.DG0 = dolfinx.fem.FunctionSpace(self.mesh, ("DG", 0))
+        self._active = dolfinx.fem.Function(self.DG0)
+        self._partial = dolfinx.fem.Function(self.DG0)
+        self._ghost_value = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
+        h = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(grid.h))
+        self._ghost_form = dolfinx.fem.form(
+            ghost_penalty_form(self.V, self._active, self._partial, self._ghost_value, h))
+        self._ghost_matrix = dolfinx.fem.petsc.create_matrix(self._ghost_form)
+        self.setup_time = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ dofs
+    def node_dofs(self, nodes: np.ndarray) -> np.ndarray:
+        """(..., 3) dofs of structured node ids ``nodes`` (...)."""
+        return self.bs * self.node_block[nodes][..., None] + np.arange(self.bs)
+
+    def plane_dofs(self, plane: str, component: int) -> np.ndarray:
+        """Dofs of ``component`` on the nodes of a boundary ``plane`` (e.g. ``"neg z-plane"``)."""
+        axis, side = PLANES[plane]
+        coord = self.grid.origin[axis] + side * self.grid.n[axis] * self.grid.h
+        tol = 1e-8 * self.grid.h
+        verts = dolfinx.mesh.locate_entities_boundary(
+            self.mesh, 0, lambda x: np.abs(x[axis] - coord) < tol)
+        return np.asarray(dolfinx.fem.locate_dofs_topological(self.V.sub(component), 0, verts),
+                          dtype=np.int64)
+
+    def component_dofs(self, component: int) -> np.ndarray:
+        """Every dof of ``component``."""
+        return self.bs * np.arange(self.num_blocks, dtype=np.int64) + component
+
+    # ------------------------------------------------------------------ ghost penalty
+    def ghost_matrix(self, active: np.ndarray, partial: np.ndarray, ghost_value: float) -> sp.csr_matrix:
+        """Assemble the ghost penalty K_G [N/m] for structured-cell indicators ``active`` and
+        ``partial`` (num_cells,) bool, as a scipy CSR matrix in dolfinx dof numbering."""
+        cells = np.flatnonzero(self.cell_local >= 0)
+        dg_dofs = self.DG0.dofmap.list.array[self.cell_local[cells]]
+        self._active.x.array[dg_dofs] = active[cells].astype(float)
+        self._partial.x.array[dg_dofs] = partial[cells].astype(float)
+        self._ghost_value.value = ghost_value
+        A = self._ghost_matrix
+        A.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(A, self._ghost_form)
+        A.assemble()
+        indptr, indices, data = A.getValuesCSR()
+        return sp.csr_matrix((data, indices, indptr), shape=(self.num_dofs, self.num_dofs))
+
+    # ------------------------------------------------------------------ output helpers
+    def structured_mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """Node coordinates (num_nodes, 3) and cells (num_cells, 8) in structured numbering."""
+        g = self.grid
+        cells = g.cell_ijk(np.arange(g.num_cells))
+        return g.node_coordinates(), g.cell_nodes(cells)
+
+
+class LinearSolver:
+    """PETSc KSP for K du = -r with Dirichlet dofs eliminated by zeroing rows and columns.
+
+    ``kind``: ``"mumps"`` / ``"superlu_dist"`` / ``"petsc-lu"`` (direct), ``"cg-gamg"``
+    (iterative, for large symmetric problems), ``"auto"`` (MUMPS if PETSc has it, else PETSc LU).
+    """
+
+    def __init__(self, comm: MPI.Comm, kind: str = "auto"):
+        self.comm = comm
+        if kind == "auto":
+            kind = "mumps" if PETSc.Sys.hasExternalPackage("mumps") else "petsc-lu"
+        self.kind = kind
+        self.ksp = PETSc.KSP().create(comm)
+        if kind == "cg-gamg":
+            self.ksp.setType("cg")
+            self.ksp.getPC().setType("gamg")
+            self.ksp.setTolerances(rtol=1e-12, atol=1e-50, max_it=5000)
+        else:
+            self.ksp.setType("preonly")
+            pc = self.ksp.getPC()
+            pc.setType("lu")
+            if kind in ("mumps", "superlu_dist"):
+                pc.setFactorSolverType(kind)
+        self.last_time = 0.0
+
+    def solve(self, K: sp.csr_matrix, rhs: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+        """Solve ``K x = rhs`` with ``x[fixed] = 0``; ``K`` scipy CSR in dof numbering."""
+        t0 = time.perf_counter()
+        K = K.tocsr()
+        K.sort_indices()
+        n = K.shape[0]
+        A = PETSc.Mat().createAIJ(size=(n, n), csr=(K.indptr.astype(PETSc.IntType),
+                                                    K.indices.astype(PETSc.IntType), K.data),
+                                  comm=self.comm)
+        A.assemble()
+        fixed = fixed.astype(PETSc.IntType)
+        A.zeroRowsColumns(fixed, diag=1.0)
+        b = A.createVecRight()
+        b.array[:] = rhs
+        b.array[fixed] = 0.0
+        x = A.createVecRight()
+        self.ksp.setOperators(A)
+        self.ksp.solve(b, x)
+        reason = self.ksp.getConvergedReason()
+        if reason < 0:
+            raise FloatingPointError(f"linear solve failed (KSP reason {reason})")
+        out = x.array.copy()
+        A.destroy(); b.destroy(); x.destroy()
+        self.last_time = time.perf_counter() - t0
+        return out
