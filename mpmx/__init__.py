@@ -20,7 +20,8 @@ def run(input_path, *, output_dir=None, quiet: bool = False, comm=None):
     cannot be solved even at the minimum size.
     """
     from mpmx.config import load_config
+
+    config = load_config(input_path)  # bad input is reported before the solver is imported
     from mpmx.simulation import simulate
 
-    config = load_config(input_path)
     return simulate(config, output_dir=output_dir, quiet=quiet, comm=comm)

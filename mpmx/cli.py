@@ -45,10 +45,7 @@ def quiet_logging() -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from mpmx.config import load_config
-
-    # Validate first: bad input is reported at once, before the slow dolfinx import.
-    load_config(args.input)
+    # mpmx.run validates the whole input before it imports the solver (and dolfinx)
     mpmx.run(args.input, output_dir=args.output_dir, quiet=args.quiet)
     return EXIT_OK
 

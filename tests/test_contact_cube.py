@@ -1,0 +1,95 @@
+"""The tutorial: a cube compressed 25 % by a rigid cube against the Hencky solution."""
+import csv
+
+import meshio
+import numpy as np
+import pytest
+
+import mpmx
+from conftest import write_input
+
+E, L0, DZ = 1.0e6, 0.8, -0.2
+
+
+def hencky(height):
+    return E * np.log(height / L0) * L0 / height
+
+
+def test_mean_stress_matches_hencky(tutorial_run):
+    r = tutorial_run
+    analytic = hencky(L0 + DZ)  # -3.836e5 Pa
+    assert analytic == pytest.approx(-3.836e5, rel=1e-3)
+    assert abs(r.avg_stress_zz / analytic - 1) < 0.03
+    # the mean is the Hencky value at the simulated height (only the penalty overlap differs)
+    assert abs(r.avg_stress_zz / hencky(r.final_height) - 1) < 0.005
+
+
+def test_stress_is_uniform_and_overlap_small(tutorial_run):
+    r = tutorial_run
+    szz = r.state.sigma[:, 2, 2]
+    assert np.max(np.abs(szz / r.avg_stress_zz - 1)) < 0.01
+    overlap = r.final_height - r.min_rb_pos
+    assert 0 < overlap < 0.01 * (L0 + DZ)
+    assert r.min_rb_pos == pytest.approx(L0 + DZ, abs=1e-12)
+    # lateral stresses vanish for nu = 0; volumes follow the stretch
+    assert np.max(np.abs(r.state.sigma[:, 0, 0])) < 1e-6 * abs(r.avg_stress_zz)
+    assert r.state.v.sum() == pytest.approx(0.64 * r.final_height, rel=1e-9)
+
+
+def test_newton_converges_quadratically(tutorial_run):
+    hist = tutorial_run.history
+    assert len(hist) == 20 and all(h.cuts == 0 for h in hist)
+    for h in hist:
+        e = h.errors
+        assert e[-1] < 1e-9
+        assert h.iterations <= 4
+        # quadratic: each error below a constant times the square of the previous one
+        for prev, nxt in zip(e[1:], e[2:]):
+            assert nxt < 10.0 * prev**2, e
+
+
+def test_summary_csv_and_output_files(tutorial_run):
+    r = tutorial_run
+    out = r.output_dir
+    rows = list(csv.reader(open(out / "cube_summary.csv")))
+    assert rows[0] == ["pen_factor", "final_height", "avg_stress_zz", "min_rb_pos"]
+    assert rows[1][0] == "1000"
+    assert [float(v) for v in rows[1][1:]] == [r.final_height, r.avg_stress_zz, r.min_rb_pos]
+    for series, ext in (("Octree", "vtu"), ("mpDataV", "vtu"), ("rbData", "vtk")):
+        assert [p.name for p in r.files[series]] == [f"{series}_{n}.{ext}" for n in range(21)]
+        assert (out / f"{series}.pvd").exists()
+    gimps = meshio.read(out / "mpDataV_20.vtu")
+    assert len(gimps.cells[0].data) == 64
+    assert np.isclose(gimps.points[:, 2].max(), r.final_height)
+    stress = gimps.cell_data["cauchy stress"][0].reshape(-1, 3, 3)
+    assert np.allclose(stress[:, 2, 2], r.state.sigma[:, 2, 2])
+    body = meshio.read(out / "rbData_20.vtk")
+    assert body.points[:, 2].min() == pytest.approx(r.min_rb_pos)
+    mesh = meshio.read(out / "Octree_20.vtu")
+    active = mesh.cell_data["Sim active"][0]
+    assert len(active) == 8 and active.all()  # the top cells are partly filled, still active
+    fill = mesh.cell_data["fill fraction"][0]
+    assert np.allclose(np.sort(fill), [0.5] * 4 + [1.0] * 4, atol=0.01)
+
+
+def test_error_falls_as_penalty_rises(tmp_path):
+    analytic = hencky(L0 + DZ)
+    errors, overlaps = [], []
+    for pf in (50, 1000, 1e4):
+        def edit(d, pf=pf):
+            d["Rigid body"]["normal penalty factor"] = pf
+        res = mpmx.run(write_input(tmp_path / f"pf{pf}", edit), quiet=True)
+        errors.append(abs(res.avg_stress_zz / analytic - 1))
+        overlaps.append(res.final_height - res.min_rb_pos)
+    assert errors[0] > errors[1] > errors[2]
+    assert overlaps[0] > overlaps[1] > overlaps[2] > 0
+    # penalty error ~ 1 / p_f
+    assert errors[0] / errors[1] == pytest.approx(1000 / 50, rel=0.1)
+
+
+def test_summary_rows_append(tmp_path):
+    path = write_input(tmp_path, lambda d: d["Solver"].update({"number of increments": 4}))
+    mpmx.run(path, quiet=True)
+    mpmx.run(path, quiet=True)
+    rows = list(csv.reader(open(tmp_path / "output" / "cube_summary.csv")))
+    assert len(rows) == 3 and rows[0][0] == "pen_factor" and rows[1] == rows[2]
