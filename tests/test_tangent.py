@@ -1,0 +1,101 @@
+"""The assembled Newton matrix is the derivative of the residual (contact, cut cells, ghost)."""
+import numpy as np
+import pytest
+
+from conftest import write_input
+from mpmx.config import load_config
+from mpmx.log import RunLog
+from mpmx.simulation import build_model, setup_step
+from mpi4py import MPI
+
+
+def straddling_model(tmp_path):
+    """3x3x3 cells of 0.4 m; GIMPs offset by 0.1 m so they straddle cell faces and leave the
+    outer cells partly filled; a pre-deformed, pre-stressed state; the rigid cube pushed in."""
+    import trimesh
+
+    plate = trimesh.creation.box(extents=(2.0, 2.0, 0.5))
+    plate.apply_translation((0.5, 0.5, 1.0))  # wide: every pushed corner meets its bottom face
+    plate.export(tmp_path / "plate.stl")
+
+    def edit(d):
+        d["Rigid body"]["geometry"] = "plate.stl"
+        d["Mesh"].update({"domain size x": 1.2, "domain size y": 1.2, "domain size z": 1.2})
+        d["Initial GIMP distribution"] = {
+            "Initial GIMP distribution x": 0.8, "Initial GIMP distribution y": 0.8,
+            "Initial GIMP distribution z": 0.6, "Initial GIMP distribution origin x": 0.1,
+            "Initial GIMP distribution origin y": 0.1, "Initial GIMP distribution origin z": 0.1}
+        d["Boundary conditions"] = {"neg z-plane": "roller"}
+        d["Material"]["layers"][0]["assigned material properties"] = {"E": 1e6, "nu": 0.3}
+        d["Rigid body"]["prescribed displacement z"] = -0.03
+        d["Solver"]["ghost factor"] = 0.5
+    cfg = load_config(write_input(tmp_path, edit))
+    model = build_model(cfg, MPI.COMM_WORLD)
+    rng = np.random.default_rng(3)
+    st = model.state
+    F = np.eye(3) + 0.05 * rng.normal(size=(st.size, 3, 3))
+    st.F, st.be = F, F @ F.transpose(0, 2, 1)
+    st.v = np.linalg.det(F) * st.v0
+    return model
+
+
+def test_tangent_matches_finite_difference_of_residual(tmp_path):
+    model = straddling_model(tmp_path)
+    setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
+    system = setup.system
+    assert setup.active_cells.sum() == 18  # the two lower layers hold GIMPs, none is full
+    rng = np.random.default_rng(5)
+    free = np.setdiff1d(np.arange(system.num_dofs), setup.fixed)
+    du = np.zeros(system.num_dofs)
+    du[free] = 1e-3 * rng.normal(size=free.size)
+    r, _, _, K, _, contact = system.evaluate(du)
+    n_active = int(contact.active.sum())
+    assert 40 < n_active < contact.active.size  # contact really active, not everywhere
+    assert np.min(np.abs(contact.gap[contact.active])) > 1e-3  # active set stable under the FD step
+    direction = np.zeros(system.num_dofs)
+    direction[free] = rng.normal(size=free.size)
+    h = 1e-7
+    r_plus = system.evaluate(du + h * direction, tangent=False)[0]
+    r_minus = system.evaluate(du - h * direction, tangent=False)[0]
+    fd = (r_plus - r_minus) / (2 * h)
+    Kd = K @ direction
+    rel = np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free])
+    print(f"tangent vs finite difference: relative error {rel:.2e}")
+    assert rel < 1e-5, rel
+    # the check has teeth: dropping the geometric or contact part breaks it
+    contact_part = system._contact_tangent(contact) @ direction
+    assert np.linalg.norm((fd - (Kd - contact_part))[free]) / np.linalg.norm(Kd[free]) > 1e-2
+
+
+def test_dolfinx_tables_agree_with_structured_numbering(tmp_path):
+    model = straddling_model(tmp_path)
+    bg, grid = model.background, model.grid
+    cells = np.arange(grid.num_cells)
+    struct_nodes = grid.cell_nodes(grid.cell_ijk(cells))  # (nc, 8) tensor order
+    dolfinx_blocks = bg.V.dofmap.list.array.reshape(-1, 8)[bg.cell_local[cells]]
+    assert np.array_equal(bg.node_block[struct_nodes], dolfinx_blocks)
+    X = bg.V.tabulate_dof_coordinates()
+    assert np.allclose(X[bg.node_block], grid.node_coordinates(), atol=1e-12)
+
+
+def test_ghost_penalty_vanishes_on_linear_fields_only(tmp_path):
+    model = straddling_model(tmp_path)
+    bg, grid = model.background, model.grid
+    active = np.ones(grid.num_cells, dtype=bool)
+    partial = np.zeros(grid.num_cells, dtype=bool)
+    partial[grid.cell_id(np.array([1, 1, 2]))] = True  # one cut cell on top of the centre
+    KG = bg.ghost_matrix(active, partial, 1e6)
+    X = grid.node_coordinates()
+    linear = (X @ np.array([[0.1, 0.2, -0.3], [0.0, 0.5, 0.1], [0.2, -0.1, 0.4]])).ravel()
+    u = np.zeros(bg.num_dofs)
+    u[bg.node_dofs(np.arange(grid.num_nodes)).ravel()] = linear
+    assert np.linalg.norm(KG @ u) < 1e-8 * np.abs(KG).max() * np.abs(u).max()
+    quad = np.zeros(bg.num_dofs)
+    quad[bg.node_dofs(np.arange(grid.num_nodes))[:, 2]] = (X[:, 2] - 0.6) ** 2
+    energy = quad @ (KG @ quad)
+    assert energy > 0
+    # coefficient ghost_value * h / 3: the energy scales linearly with the ghost value
+    assert quad @ (bg.ghost_matrix(active, partial, 2e6) @ quad) / energy == pytest.approx(2, rel=1e-12)
+    # only faces of the cut cell with its 5 active neighbours (the top face is on the boundary)
+    none = bg.ghost_matrix(active, np.zeros_like(partial), 1e6)
+    assert np.abs(none.data).max(initial=0.0) == 0.0
