@@ -61,7 +61,11 @@ def material_update(state: GimpState, materials, dF: np.ndarray, tangent: bool =
 
 
 class StepSystem:
-    """Everything fixed during one load step; :meth:`evaluate` gives r and K for a ``du``."""
+    """Everything fixed during one load step; :meth:`evaluate` gives r and K for a ``du``.
+
+    The matrix pattern (GIMP stencils, every broad-phase corner, ghost faces) is built once per
+    step; each iteration only scatters values into it.
+    """
 
     def __init__(self, state: GimpState, materials, basis: GimpBasis, node_dofs,
                  num_dofs: int, ghost: sp.csr_matrix | None,
@@ -72,9 +76,43 @@ class StepSystem:
         self.num_dofs = num_dofs
         self.stencil_dofs = node_dofs(basis.nodes)  # (N, ns, 3)
         self.ghost = ghost
-        self.corners = corners
+        self.corners = corners if corners is not None and corners.size else None
         self.body = body
-        self.corner_dofs = node_dofs(corners.nodes) if corners is not None else None  # (nc, 8, 3)
+        self.corner_dofs = node_dofs(self.corners.nodes) if self.corners is not None else None
+        self._build_pattern()
+
+    # ------------------------------------------------------------------ matrix pattern
+    @staticmethod
+    def _block_keys(dofs: np.ndarray, n: int) -> np.ndarray:
+        """Linear keys row * n + col of the dense blocks coupling ``dofs`` (m, k): (m, k, k)."""
+        dofs = dofs.astype(np.int64)
+        return dofs[:, :, None] * n + dofs[:, None, :]
+
+    def _build_pattern(self) -> None:
+        n = self.num_dofs
+        parts = [self._block_keys(self.stencil_dofs.reshape(self.state.size, -1), n).ravel()]
+        if self.corner_dofs is not None:
+            parts.append(self._block_keys(self.corner_dofs.reshape(self.corners.size, -1), n).ravel())
+        if self.ghost is not None:
+            g = self.ghost.tocoo()
+            parts.append(g.row.astype(np.int64) * n + g.col)
+        keys, slots = np.unique(np.concatenate(parts), return_inverse=True)
+        sizes = np.cumsum([len(p) for p in parts])[:-1]
+        slot_parts = np.split(slots, sizes)
+        self._slots_gimp = slot_parts[0]
+        self._slots_contact = slot_parts[1] if self.corner_dofs is not None else None
+        self.nnz = len(keys)
+        self._indices = (keys % n).astype(np.int32)
+        self._indptr = np.searchsorted(keys // n, np.arange(n + 1)).astype(np.int32)
+        self._ghost_data = None
+        if self.ghost is not None:
+            self._ghost_data = np.bincount(slot_parts[-1], weights=self.ghost.tocoo().data,
+                                           minlength=self.nnz)
+
+    def _matrix(self, data: np.ndarray) -> sp.csr_matrix:
+        K = sp.csr_matrix((data, self._indices, self._indptr), shape=(self.num_dofs, self.num_dofs))
+        K.has_sorted_indices = True
+        return K
 
     # ------------------------------------------------------------------ kinematics
     def relative_deformation(self, du: np.ndarray) -> np.ndarray:
@@ -83,7 +121,7 @@ class StepSystem:
         return np.eye(3) + np.einsum("psi,psj->pij", du_s, self.basis.gradS)
 
     def contact(self, du: np.ndarray) -> ContactState | None:
-        if self.corners is None or self.corners.size == 0:
+        if self.corners is None:
             return None
         return narrow_phase(self.corners, du[self.corner_dofs], self.body)
 
@@ -109,17 +147,21 @@ class StepSystem:
                                  minlength=self.num_dofs)
         K = None
         if tangent:
-            K = self._gimp_tangent(trial, v, gradx)
-            if self.ghost is not None:
-                K = K + self.ghost
-            if contact is not None and contact.active.any():
-                K = K + self._contact_tangent(contact)
+            data = self._gimp_tangent(trial, v, gradx)
+            if self._ghost_data is not None:
+                data += self._ghost_data
+            if contact is not None:
+                data += np.bincount(self._slots_contact, weights=self._contact_blocks(contact).ravel(),
+                                    minlength=self.nnz)
+            K = self._matrix(data)
         return f_int - f_ext, f_int, f_ext, K, trial, contact
 
-    def _gimp_tangent(self, trial: TrialState, v: np.ndarray, gradx: np.ndarray) -> sp.csr_matrix:
+    def _gimp_tangent(self, trial: TrialState, v: np.ndarray, gradx: np.ndarray) -> np.ndarray:
+        """Values of the GIMP stiffness on the step's pattern (nnz,)."""
         n, ns, _ = gradx.shape
         eye = np.eye(3)
-        K = sp.csr_matrix((self.num_dofs, self.num_dofs))
+        block = (ns * 3) ** 2
+        data = np.zeros(self.nnz)
         for lo in range(0, n, CHUNK):
             sl = slice(lo, min(lo + CHUNK, n))
             a = trial.A[sl] / trial.J[sl, None, None, None, None] \
@@ -129,20 +171,18 @@ class StepSystem:
             tmp = np.einsum("psj,pijkl->psikl", g, a).reshape(m, ns * 9, 3)
             Ke = (tmp @ g.transpose(0, 2, 1)).reshape(m, ns, 3, 3, ns)  # [p, s, i, k, t]
             Ke = Ke.transpose(0, 1, 2, 4, 3) * v[sl, None, None, None, None]  # [p, s, i, t, k]
-            dofs = self.stencil_dofs[sl].reshape(m, ns * 3)
-            rows = np.broadcast_to(dofs[:, :, None], (m, ns * 3, ns * 3))
-            cols = np.broadcast_to(dofs[:, None, :], (m, ns * 3, ns * 3))
-            K = K + sp.coo_matrix((Ke.ravel(), (rows.ravel(), cols.ravel())),
-                                  shape=(self.num_dofs, self.num_dofs)).tocsr()
-        return K
+            data += np.bincount(self._slots_gimp[lo * block:(lo + m) * block], weights=Ke.ravel(),
+                                minlength=self.nnz)
+        return data
 
-    def _contact_tangent(self, contact: ContactState) -> sp.csr_matrix:
-        act = contact.active
-        N = self.corners.N[act]  # (na, 8)
-        nn = np.einsum("c,ci,ck->cik", self.corners.eps_N[act], contact.normal[act], contact.normal[act])
-        Ke = np.einsum("ca,cb,cik->caibk", N, N, nn).reshape(-1, 24, 24)
-        dofs = self.corner_dofs[act].reshape(-1, 24)
-        rows = np.broadcast_to(dofs[:, :, None], Ke.shape)
-        cols = np.broadcast_to(dofs[:, None, :], Ke.shape)
-        return sp.coo_matrix((Ke.ravel(), (rows.ravel(), cols.ravel())),
-                             shape=(self.num_dofs, self.num_dofs)).tocsr()
+    def _contact_blocks(self, contact: ContactState) -> np.ndarray:
+        """(nc, 24, 24) corner stiffness eps_N N_a N_b n n^T, zero for corners not in contact."""
+        k = np.where(contact.active, self.corners.eps_N, 0.0)
+        nn = np.einsum("c,ci,ck->cik", k, contact.normal, contact.normal)
+        N = self.corners.N
+        return np.einsum("ca,cb,cik->caibk", N, N, nn).reshape(-1, 24, 24)
+
+    def contact_tangent(self, contact: ContactState) -> sp.csr_matrix:
+        """The contact part of the tangent alone (for checks)."""
+        return self._matrix(np.bincount(self._slots_contact, weights=self._contact_blocks(contact).ravel(),
+                                        minlength=self.nnz))

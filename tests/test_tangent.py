@@ -63,7 +63,7 @@ def test_tangent_matches_finite_difference_of_residual(tmp_path):
     print(f"tangent vs finite difference: relative error {rel:.2e}")
     assert rel < 1e-5, rel
     # the check has teeth: dropping the geometric or contact part breaks it
-    contact_part = system._contact_tangent(contact) @ direction
+    contact_part = system.contact_tangent(contact) @ direction
     assert np.linalg.norm((fd - (Kd - contact_part))[free]) / np.linalg.norm(Kd[free]) > 1e-2
 
 

@@ -8,6 +8,9 @@ import trimesh
 
 from mpmx.errors import InputError
 
+#: surfaces with at most this many triangles are searched exhaustively (vectorised)
+BRUTE_FORCE_FACES = 64
+
 
 class RigidBody:
     """A closed triangulated surface moved rigidly by a prescribed translation.
@@ -75,5 +78,26 @@ class RigidBody:
         if len(points) == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
         local = points - self.translation
-        closest, _, tri = trimesh.proximity.closest_point(self.surface, local)
+        if len(self.faces) <= BRUTE_FORCE_FACES:
+            closest, tri = self._closest_all_faces(local)
+        else:  # trimesh's r-tree candidates, then the exact point-triangle distance
+            closest, _, tri = trimesh.proximity.closest_point(self.surface, local)
         return closest + self.translation, self.surface.face_normals[tri]
+
+    def _closest_all_faces(self, points: np.ndarray, chunk: int = 1 << 18):
+        """Exact closest point against every triangle (trimesh's vectorised point-triangle
+        kernel), for small surfaces where the r-tree query costs more than it saves."""
+        triangles = self.surface.triangles.view(np.ndarray)
+        nf = len(triangles)
+        step = max(1, chunk // nf)
+        closest = np.empty_like(points)
+        tri = np.empty(len(points), dtype=np.int64)
+        for lo in range(0, len(points), step):
+            p = points[lo:lo + step]
+            cand = trimesh.triangles.closest_point(np.tile(triangles, (len(p), 1, 1)),
+                                                   np.repeat(p, nf, axis=0)).reshape(len(p), nf, 3)
+            d2 = np.einsum("pfi,pfi->pf", cand - p[:, None], cand - p[:, None])
+            best = np.argmin(d2, axis=1)
+            closest[lo:lo + step] = cand[np.arange(len(p)), best]
+            tri[lo:lo + step] = best
+        return closest, tri
