@@ -1,7 +1,7 @@
 # mpmx: two commands on a fresh Debian 12 machine.
 #   make demo   install what is missing, then run the tutorial's contact cube
 #   make test   install what is missing, then run the whole test suite
-# Other targets: make setup, make bench, make clean.
+# Other targets: make setup, make clean.
 
 SHELL := /bin/bash
 VENV := .venv
@@ -13,7 +13,7 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 
-.PHONY: setup apt venv demo test bench clean
+.PHONY: setup apt venv demo test clean
 
 setup: apt venv
 
@@ -38,9 +38,6 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -q
-
-bench: setup
-	$(PY) bench/mpm_vs_fem.py
 
 clean:
 	rm -rf examples/*/output .pytest_cache
