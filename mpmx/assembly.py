@@ -7,8 +7,12 @@ Unknown: the nodal displacement increment ``du`` since the start of the step (do
     K_vw      = sum_p v_p  grad_x S_v . a_p . grad_x S_w,   a_ijkl = A_ijkl / J - sigma_il delta_jk
     r         = f_int + K_G du - f_contact
 
-The GIMP basis couples every node of the cells a GIMP overlaps (its stencil, 27 nodes for a GIMP
-within 2x2x2 cells), so the matrix pattern is built here, not taken from dolfinx's Q1 pattern.
+The matrix pattern. A GIMP couples every node of the cells it overlaps (8 nodes inside one cell,
+27 straddling a cell corner), wider than dolfinx's Q1 pattern. On the structured grid two nodes
+coupled by any GIMP, corner or ghost face are at most 2 nodes apart per axis, so the node-level
+pattern is a boolean table (num_nodes, 125) over the offsets [-2, 2]^3, filled once per step;
+its CSR positions are looked up arithmetically per iteration (no sorting, no stored index per
+matrix entry). The matrix is PETSc BAIJ with 3x3 blocks in dolfinx's node (block) numbering.
 """
 from __future__ import annotations
 
@@ -19,12 +23,30 @@ import scipy.sparse as sp
 
 from mpmx.contact.penalty import ContactCorners, ContactState, narrow_phase
 from mpmx.contact.rigid import RigidBody
-from mpmx.gimp import GimpBasis
+from mpmx.gimp import GimpBasis, StencilGroup, stencil_offsets
+from mpmx.grid import StructuredGrid
 from mpmx.materials.hencky import hencky_update
 from mpmx.points import GimpState
+from mpmx.timing import Timer
 
-#: GIMPs per chunk of element matrices (an 81x81 block is 52 kB).
-CHUNK = 2048
+#: GIMPs per chunk of element matrices and material tangents (bounds the working memory).
+CHUNK = 4096
+#: node offsets [-2, 2]^3 coded as 0..124, x fastest: a larger code is a larger structured id.
+OFFSET_RANGE = 2
+WIDTH = 2 * OFFSET_RANGE + 1
+CODES = WIDTH**3
+CENTRE = CODES // 2
+
+
+def offset_code(d: np.ndarray) -> np.ndarray:
+    """Code (...) of integer node offsets ``d`` (..., 3) in [-2, 2]^3."""
+    d = d + OFFSET_RANGE
+    return d[..., 0] + WIDTH * (d[..., 1] + WIDTH * d[..., 2])
+
+
+def code_offset(code: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`offset_code`: (..., 3)."""
+    return np.stack([code % WIDTH, (code // WIDTH) % WIDTH, code // WIDTH**2], axis=-1) - OFFSET_RANGE
 
 
 @dataclass
@@ -37,152 +59,198 @@ class TrialState:
     be: np.ndarray  # (N, 3, 3)
     tau: np.ndarray  # (N, 3, 3) Kirchhoff stress [Pa]
     sigma: np.ndarray  # (N, 3, 3) Cauchy stress [Pa]
-    A: np.ndarray | None  # (N, 3, 3, 3, 3) d tau / d grad_x du [Pa]
 
 
-def material_update(state: GimpState, materials, dF: np.ndarray, tangent: bool = True) -> TrialState:
-    """Stress (and tangent) of every GIMP for relative deformation gradients ``dF`` (N, 3, 3)."""
-    F = dF @ state.F
+def material_update(state: GimpState, materials, dF: np.ndarray, sel: np.ndarray | None = None,
+                    tangent: bool = True):
+    """Stress (and tangent A) of the GIMPs ``sel`` (all if None) for their ``dF`` (n, 3, 3).
+
+    Returns F, J, be, tau, sigma and A (n, 3, 3, 3, 3) or None.
+    """
+    idx = np.arange(state.size) if sel is None else sel
+    F = dF @ state.F[idx]
     J = np.linalg.det(F)
     if np.any(J <= 0.0):
-        raise FloatingPointError(f"{int(np.sum(J <= 0))} GIMP(s) inverted (det F <= 0)")
-    n = state.size
+        raise FloatingPointError(f"{int(np.sum(J <= 0))} GIMP(s) inverted (det F <= 0), "
+                                 f"first id {int(state.gid[idx][J <= 0][0])}")
+    n = idx.size
     be = np.empty((n, 3, 3)); tau = np.empty((n, 3, 3)); sigma = np.empty((n, 3, 3))
     A = np.empty((n, 3, 3, 3, 3)) if tangent else None
+    mat = state.material[idx]
     for m, model in enumerate(materials):
-        sel = np.flatnonzero(state.material == m)
-        if sel.size == 0:
+        s = np.flatnonzero(mat == m)
+        if s.size == 0:
             continue
-        out = hencky_update(model, dF[sel], state.be[sel], J[sel], tangent=tangent)
-        be[sel], tau[sel], sigma[sel] = out[:3]
+        out = hencky_update(model, dF[s], state.be[idx][s], J[s], tangent=tangent)
+        be[s], tau[s], sigma[s] = out[:3]
         if tangent:
-            A[sel] = out[3]
-    return TrialState(dF=dF, F=F, J=J, be=be, tau=tau, sigma=sigma, A=A)
+            A[s] = out[3]
+    return F, J, be, tau, sigma, A
 
 
 class StepSystem:
-    """Everything fixed during one load step; :meth:`evaluate` gives r and K for a ``du``.
+    """Everything fixed during one load step; :meth:`evaluate` gives r and K for a ``du``."""
 
-    The matrix pattern (GIMP stencils, every broad-phase corner, ghost faces) is built once per
-    step; each iteration only scatters values into it.
-    """
-
-    def __init__(self, state: GimpState, materials, basis: GimpBasis, node_dofs,
-                 num_dofs: int, ghost: sp.csr_matrix | None,
-                 corners: ContactCorners | None, body: RigidBody | None):
+    def __init__(self, state: GimpState, materials, basis: GimpBasis, background,
+                 ghost: sp.csr_matrix | None, corners: ContactCorners | None,
+                 body: RigidBody | None, timer: Timer | None = None):
         self.state = state
         self.materials = materials
         self.basis = basis
-        self.num_dofs = num_dofs
-        self.stencil_dofs = node_dofs(basis.nodes)  # (N, ns, 3)
+        self.bg = background
+        self.grid: StructuredGrid = background.grid
+        self.num_dofs = background.num_dofs
+        self.num_blocks = background.num_blocks
         self.ghost = ghost
         self.corners = corners if corners is not None and corners.size else None
         self.body = body
-        self.corner_dofs = node_dofs(self.corners.nodes) if self.corners is not None else None
-        self._build_pattern()
+        self.timer = timer or Timer()
+        self.group_dofs = [background.node_dofs(g.nodes) for g in basis.groups]  # (n, s, 3)
+        if self.corners is not None:
+            self.corner_dofs = background.node_dofs(self.corners.nodes)  # (nc, 8, 3)
+            self.corner_anchor = self.grid.cell_ijk(self.corners.cell)
+        with self.timer("pattern"):
+            self._build_pattern()
 
     # ------------------------------------------------------------------ matrix pattern
-    @staticmethod
-    def _block_keys(dofs: np.ndarray, n: int) -> np.ndarray:
-        """Linear keys row * n + col of the dense blocks coupling ``dofs`` (m, k): (m, k, k)."""
-        dofs = dofs.astype(np.int64)
-        return dofs[:, :, None] * n + dofs[:, None, :]
+    def _anchor_node(self, anchor_ijk: np.ndarray) -> np.ndarray:
+        return self.grid.node_id(anchor_ijk)
+
+    def _mark_blocks(self, mask: np.ndarray, anchor_node: np.ndarray, offsets: np.ndarray) -> None:
+        """Mark the node pairs of stencils with ``offsets`` (s, 3) anchored at ``anchor_node``."""
+        m = self.grid.n + 1
+        lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])  # (s,) node id shift
+        codes = offset_code(offsets[None, :, :] - offsets[:, None, :])  # (s, s) code of w - u
+        anchors = np.unique(anchor_node)
+        for u in range(len(offsets)):
+            rows = (anchors + lin[u]) * CODES
+            for w in range(len(offsets)):
+                mask[rows + codes[u, w]] = True
 
     def _build_pattern(self) -> None:
-        n = self.num_dofs
-        parts = [self._block_keys(self.stencil_dofs.reshape(self.state.size, -1), n).ravel()]
-        if self.corner_dofs is not None:
-            parts.append(self._block_keys(self.corner_dofs.reshape(self.corners.size, -1), n).ravel())
+        grid, bg = self.grid, self.bg
+        n_nodes = grid.num_nodes
+        mask = np.zeros(n_nodes * CODES, dtype=bool)
+        mask[np.arange(n_nodes) * CODES + CENTRE] = True  # every diagonal block (for Dirichlet rows)
+        for g in self.basis.groups:
+            self._mark_blocks(mask, self._anchor_node(g.anchor), g.offsets)
+        if self.corners is not None:
+            self._mark_blocks(mask, self._anchor_node(self.corner_anchor), stencil_offsets((1, 1, 1)))
+        ghost_pairs = None
         if self.ghost is not None:
             g = self.ghost.tocoo()
-            parts.append(g.row.astype(np.int64) * n + g.col)
-        keys, slots = np.unique(np.concatenate(parts), return_inverse=True)
-        sizes = np.cumsum([len(p) for p in parts])[:-1]
-        slot_parts = np.split(slots, sizes)
-        self._slots_gimp = slot_parts[0]
-        self._slots_contact = slot_parts[1] if self.corner_dofs is not None else None
-        self.nnz = len(keys)
-        self._indices = (keys % n).astype(np.int32)
-        self._indptr = np.searchsorted(keys // n, np.arange(n + 1)).astype(np.int32)
+            keep = g.data != 0.0
+            a = bg.block_node[g.row[keep] // 3]
+            b = bg.block_node[g.col[keep] // 3]
+            d = grid.node_ijk(b) - grid.node_ijk(a)
+            ghost_pairs = (a * CODES + offset_code(d), g.row[keep] % 3, g.col[keep] % 3, g.data[keep])
+            mask[ghost_pairs[0]] = True
+        keys = np.flatnonzero(mask)
+        a = keys // CODES
+        b = grid.node_id(grid.node_ijk(a) + code_offset(keys % CODES))
+        rows, cols = bg.node_block[a], bg.node_block[b]
+        order = np.lexsort((cols, rows))
+        self.posmap = np.full(n_nodes * CODES, -1, dtype=np.int64)
+        self.posmap[keys[order]] = np.arange(keys.size)
+        self.nnzb = keys.size
+        self.indices = cols[order].astype(np.int32)
+        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.num_blocks))]
+                                     ).astype(np.int32)
         self._ghost_data = None
-        if self.ghost is not None:
-            self._ghost_data = np.bincount(slot_parts[-1], weights=self.ghost.tocoo().data,
-                                           minlength=self.nnz)
+        if ghost_pairs is not None:
+            key, i, k, val = ghost_pairs
+            self._ghost_data = np.bincount(self.posmap[key] * 9 + 3 * i + k, weights=val,
+                                           minlength=self.nnzb * 9)
 
-    def _matrix(self, data: np.ndarray) -> sp.csr_matrix:
-        K = sp.csr_matrix((data, self._indices, self._indptr), shape=(self.num_dofs, self.num_dofs))
-        K.has_sorted_indices = True
-        return K
+    def _slots(self, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """(n, s, 3, s, 3) positions in the BAIJ value array of the stencil blocks."""
+        m = self.grid.n + 1
+        lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
+        codes = offset_code(offsets[None, :, :] - offsets[:, None, :])  # (s, s)
+        pos = self.posmap[((anchor_node[:, None] + lin[None, :]) * CODES)[:, :, None] + codes[None]]
+        comp = (3 * np.arange(3)[:, None] + np.arange(3)[None, :])  # (3, 3): i, k
+        return pos[:, :, None, :, None] * 9 + comp[None, None, :, None, :]
 
-    # ------------------------------------------------------------------ kinematics
-    def relative_deformation(self, du: np.ndarray) -> np.ndarray:
-        """dF (N, 3, 3) = I + sum_v du_v (x) grad S_v."""
-        du_s = du[self.stencil_dofs]  # (N, ns, 3)
-        return np.eye(3) + np.einsum("psi,psj->pij", du_s, self.basis.gradS)
+    def matrix(self, data: np.ndarray):
+        """The PETSc BAIJ matrix (3x3 blocks) with values ``data`` (nnzb * 9,)."""
+        from mpmx.fem import block_matrix
 
-    def contact(self, du: np.ndarray) -> ContactState | None:
-        if self.corners is None:
-            return None
-        return narrow_phase(self.corners, du[self.corner_dofs], self.body)
+        return block_matrix(self.indptr, self.indices, data, self.num_blocks, self.bg.comm)
 
     # ------------------------------------------------------------------ residual and tangent
     def evaluate(self, du: np.ndarray, tangent: bool = True):
-        """Residual ``r`` (num_dofs,), the internal and external force vectors, the tangent
-        (scipy CSR or None), the trial GIMP state and the contact state at increment ``du``."""
-        dF = self.relative_deformation(du)
-        trial = material_update(self.state, self.materials, dF, tangent=tangent)
-        v = self.state.v * np.linalg.det(dF)  # current volumes
-        dFinv = np.linalg.inv(dF)
-        gradx = self.basis.gradS @ dFinv  # (N, ns, 3): row vector grad S . dF^-1
-        f_int = np.bincount(self.stencil_dofs.ravel(),
-                            weights=np.einsum("p,pij,psj->psi", v, trial.sigma, gradx).ravel(),
-                            minlength=self.num_dofs)
-        if self.ghost is not None:
-            f_int = f_int + self.ghost @ du
+        """At increment ``du`` (num_dofs,): residual, internal and contact force vectors, the
+        tangent (PETSc matrix, or None), the trial GIMP state and the contact state."""
+        n = self.state.size
+        trial = TrialState(dF=np.empty((n, 3, 3)), F=np.empty((n, 3, 3)), J=np.empty(n),
+                           be=np.empty((n, 3, 3)), tau=np.empty((n, 3, 3)), sigma=np.empty((n, 3, 3)))
+        f_int = np.zeros(self.num_dofs)
+        data = np.zeros(self.nnzb * 9) if tangent else None
+        for g, dofs in zip(self.basis.groups, self.group_dofs):
+            for lo in range(0, g.size, CHUNK):
+                self._gimp_chunk(g, dofs, slice(lo, min(lo + CHUNK, g.size)), du, trial, f_int, data)
+        with self.timer("ghost"):
+            if self.ghost is not None:
+                f_int += self.ghost @ du
+                if tangent:
+                    data += self._ghost_data
         f_ext = np.zeros(self.num_dofs)
-        contact = self.contact(du)
-        if contact is not None:
-            f_ext += np.bincount(self.corner_dofs.ravel(),
-                                 weights=np.einsum("ca,ci->cai", self.corners.N, contact.force).ravel(),
-                                 minlength=self.num_dofs)
+        contact = None
+        with self.timer("contact"):
+            if self.corners is not None:
+                contact = narrow_phase(self.corners, du[self.corner_dofs], self.body)
+                f_ext += np.bincount(self.corner_dofs.ravel(), minlength=self.num_dofs,
+                                     weights=np.einsum("ca,ci->cai", self.corners.N, contact.force).ravel())
+                if tangent:
+                    data += self._contact_data(contact)
         K = None
         if tangent:
-            data = self._gimp_tangent(trial, v, gradx)
-            if self._ghost_data is not None:
-                data += self._ghost_data
-            if contact is not None:
-                data += np.bincount(self._slots_contact, weights=self._contact_blocks(contact).ravel(),
-                                    minlength=self.nnz)
-            K = self._matrix(data)
+            with self.timer("assembly"):
+                K = self.matrix(data)
         return f_int - f_ext, f_int, f_ext, K, trial, contact
 
-    def _gimp_tangent(self, trial: TrialState, v: np.ndarray, gradx: np.ndarray) -> np.ndarray:
-        """Values of the GIMP stiffness on the step's pattern (nnz,)."""
-        n, ns, _ = gradx.shape
-        eye = np.eye(3)
-        block = (ns * 3) ** 2
-        data = np.zeros(self.nnz)
-        for lo in range(0, n, CHUNK):
-            sl = slice(lo, min(lo + CHUNK, n))
-            a = trial.A[sl] / trial.J[sl, None, None, None, None] \
-                - np.einsum("pil,jk->pijkl", trial.sigma[sl], eye)
-            g = gradx[sl]
-            m = g.shape[0]
-            tmp = np.einsum("psj,pijkl->psikl", g, a).reshape(m, ns * 9, 3)
-            Ke = (tmp @ g.transpose(0, 2, 1)).reshape(m, ns, 3, 3, ns)  # [p, s, i, k, t]
-            Ke = Ke.transpose(0, 1, 2, 4, 3) * v[sl, None, None, None, None]  # [p, s, i, t, k]
-            data += np.bincount(self._slots_gimp[lo * block:(lo + m) * block], weights=Ke.ravel(),
-                                minlength=self.nnz)
-        return data
+    def _gimp_chunk(self, g: StencilGroup, dofs: np.ndarray, sl: slice, du: np.ndarray,
+                    trial: TrialState, f_int: np.ndarray, data: np.ndarray | None) -> None:
+        """Stress update, internal force and element matrices of one chunk of a stencil group."""
+        timer = self.timer
+        idx = g.gimps[sl]
+        with timer("material"):
+            gradS = g.gradS[sl]
+            d = dofs[sl]  # (m, s, 3)
+            dF = np.eye(3) + np.einsum("psi,psj->pij", du[d], gradS)
+            F, J, be, tau, sigma, A = material_update(self.state, self.materials, dF, idx,
+                                                      tangent=data is not None)
+            trial.dF[idx], trial.F[idx], trial.J[idx] = dF, F, J
+            trial.be[idx], trial.tau[idx], trial.sigma[idx] = be, tau, sigma
+        with timer("assembly"):
+            v = self.state.v[idx] * np.linalg.det(dF)  # current volumes
+            gradx = gradS @ np.linalg.inv(dF)  # (m, s, 3): row vector grad S . dF^-1
+            f_int += np.bincount(d.ravel(), minlength=self.num_dofs,
+                                 weights=np.einsum("p,pij,psj->psi", v, sigma, gradx).ravel())
+            if data is None:
+                return
+            m, s, _ = gradx.shape
+            a = A / J[:, None, None, None, None]
+            a -= np.einsum("pil,jk->pijkl", sigma, np.eye(3))
+            a *= v[:, None, None, None, None]
+            tmp = np.einsum("psj,pijkl->psikl", gradx, a).reshape(m, s * 9, 3)
+            Ke = (tmp @ gradx.transpose(0, 2, 1)).reshape(m, s, 3, 3, s)  # [p, s, i, k, t]
+            slots = self._slots(self._anchor_node(g.anchor[sl]), g.offsets)  # [p, s, i, t, k]
+            data += np.bincount(slots.ravel(), weights=Ke.transpose(0, 1, 2, 4, 3).ravel(),
+                                minlength=data.size)
 
     def _contact_blocks(self, contact: ContactState) -> np.ndarray:
-        """(nc, 24, 24) corner stiffness eps_N N_a N_b n n^T, zero for corners not in contact."""
+        """(nc, 8, 3, 8, 3) corner stiffness eps_N N_a N_b n n^T, zero for corners not in contact."""
         k = np.where(contact.active, self.corners.eps_N, 0.0)
         nn = np.einsum("c,ci,ck->cik", k, contact.normal, contact.normal)
         N = self.corners.N
-        return np.einsum("ca,cb,cik->caibk", N, N, nn).reshape(-1, 24, 24)
+        return np.einsum("ca,cb,cik->caibk", N, N, nn)
 
-    def contact_tangent(self, contact: ContactState) -> sp.csr_matrix:
-        """The contact part of the tangent alone (for checks)."""
-        return self._matrix(np.bincount(self._slots_contact, weights=self._contact_blocks(contact).ravel(),
-                                        minlength=self.nnz))
+    def _contact_data(self, contact: ContactState) -> np.ndarray:
+        slots = self._slots(self._anchor_node(self.corner_anchor), stencil_offsets((1, 1, 1)))
+        return np.bincount(slots.ravel(), weights=self._contact_blocks(contact).ravel(),
+                           minlength=self.nnzb * 9)
+
+    def contact_tangent(self, contact: ContactState):
+        """The contact part of the tangent alone, as a PETSc matrix (for checks)."""
+        return self.matrix(self._contact_data(contact))

@@ -30,6 +30,7 @@ class Pieces:
     xi: np.ndarray  # (N, Mx, My, Mz, 3) reference coordinates of the piece centroid in its cell
     volume: np.ndarray  # (N, Mx, My, Mz) piece volume [m^3] (GIMP volume times its box fraction)
     first_cell: np.ndarray  # (N, 3) int, lowest cell index the GIMP touches on each axis
+    counts: np.ndarray  # (N, 3) int, number of cells the GIMP touches on each axis
     clipped: np.ndarray  # (N,) bool, domain reached outside the grid and was clipped
 
     @property
@@ -46,8 +47,8 @@ class Pieces:
 def _axis_segments(grid: StructuredGrid, centre: np.ndarray, half: np.ndarray, axis: int):
     """Cut the 1D intervals ``centre +/- half`` (N,) at the grid lines of ``axis``.
 
-    Returns first cell (N,), cell index (N, M), segment length (N, M), segment midpoint (N, M)
-    and a clipped flag (N,), with ``M`` the largest number of cells any interval spans.
+    Returns first cell (N,), cell index (N, M), segment length (N, M), segment midpoint (N, M),
+    a clipped flag (N,) and the number of cells spanned (N,), with ``M`` the largest such number.
     """
     o, h, n = grid.origin[axis], grid.h, int(grid.n[axis])
     lo_raw, hi_raw = centre - half, centre + half
@@ -63,7 +64,7 @@ def _axis_segments(grid: StructuredGrid, centre: np.ndarray, half: np.ndarray, a
     b = np.minimum(hi[:, None], o + (cells + 1) * h)
     length = np.where(cells <= last[:, None], np.maximum(b - a, 0.0), 0.0)
     mid = 0.5 * (a + b)
-    return first, np.minimum(cells, n - 1), length, mid, clipped
+    return first, np.minimum(cells, n - 1), length, mid, clipped, last - first + 1
 
 
 def split_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarray) -> Pieces:
@@ -78,6 +79,7 @@ def split_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarra
     lx, ly, lz = (s[2] for s in segs)
     mx_, my_, mz_ = (s[3] for s in segs)
     clipped = segs[0][4] | segs[1][4] | segs[2][4]
+    counts = np.stack([s[5] for s in segs], axis=1)
 
     box = lx[:, :, None, None] * ly[:, None, :, None] * lz[:, None, None, :]
     domain = box.sum(axis=(1, 2, 3))
@@ -97,44 +99,86 @@ def split_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarra
     mid[..., 1] = my_[:, None, :, None]
     mid[..., 2] = mz_[:, None, None, :]
     xi = (mid - grid.origin) / grid.h - cell_ijk
-    return Pieces(cell_ijk=cell_ijk, xi=xi, volume=volume, first_cell=first, clipped=clipped)
+    return Pieces(cell_ijk=cell_ijk, xi=xi, volume=volume, first_cell=first, counts=counts,
+                  clipped=clipped)
+
+
+@dataclass
+class StencilGroup:
+    """GIMPs that overlap the same number of cells per axis, ``shape = (mx, my, mz)``.
+
+    Their stencil is the ``(mx+1) x (my+1) x (mz+1)`` block of nodes from the first cell they
+    touch (flattened x fastest): 8 nodes for a GIMP inside one cell, 27 for one straddling a
+    cell corner. Grouping keeps every array dense without padding GIMPs to the widest stencil.
+    """
+
+    shape: tuple[int, int, int]
+    gimps: np.ndarray  # (n,) indices into the GIMP arrays
+    anchor: np.ndarray  # (n, 3) int, first cell touched (structured ijk)
+    offsets: np.ndarray  # (s, 3) int, stencil node offsets from the anchor cell's first node
+    nodes: np.ndarray  # (n, s) structured node ids
+    S: np.ndarray  # (n, s) basis values, sum over the stencil is 1
+    gradS: np.ndarray  # (n, s, 3) basis gradients [1/m], sum over the stencil is 0
+
+    @property
+    def size(self) -> int:
+        return self.gimps.shape[0]
 
 
 @dataclass
 class GimpBasis:
-    """GIMP basis of every GIMP on its stencil of nodes (the nodes of all cells it overlaps).
+    """GIMP basis S_vp and grad S_vp of every GIMP on its stencil, by stencil shape."""
 
-    The stencil of GIMP p is the structured node block from ``first_cell[p]`` of size
-    ``(Mx+1, My+1, Mz+1)``, flattened x fastest; nodes a GIMP does not reach carry zeros.
-    """
+    groups: list[StencilGroup]
+    num_gimps: int
 
-    nodes: np.ndarray  # (N, ns) structured node ids
-    S: np.ndarray  # (N, ns) basis values, sum over the stencil is 1
-    gradS: np.ndarray  # (N, ns, 3) basis gradients [1/m], sum over the stencil is 0
+    def padded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per-GIMP (N, smax) nodes, (N, smax) S, (N, smax, 3) grad S; padding repeats a stencil
+        node with zero weight (for checks and small problems)."""
+        smax = max(g.nodes.shape[1] for g in self.groups)
+        nodes = np.zeros((self.num_gimps, smax), dtype=np.int64)
+        S = np.zeros((self.num_gimps, smax))
+        gradS = np.zeros((self.num_gimps, smax, 3))
+        for g in self.groups:
+            s = g.nodes.shape[1]
+            nodes[g.gimps] = g.nodes[:, :1]
+            nodes[g.gimps, :s], S[g.gimps, :s], gradS[g.gimps, :s] = g.nodes, g.S, g.gradS
+        return nodes, S, gradS
+
+
+def stencil_offsets(shape) -> np.ndarray:
+    """(s, 3) node offsets of a stencil of ``shape`` cells per axis, x fastest."""
+    mx, my, mz = shape
+    oz, oy, ox = np.meshgrid(np.arange(mz + 1), np.arange(my + 1), np.arange(mx + 1), indexing="ij")
+    return np.stack([ox.ravel(), oy.ravel(), oz.ravel()], axis=1)
 
 
 def gimp_basis(grid: StructuredGrid, pieces: Pieces, v: np.ndarray) -> GimpBasis:
     """Accumulate the Q1 basis at the pieces into the GIMP basis S_vp and grad S_vp."""
-    n_gimps = pieces.volume.shape[0]
-    Mx, My, Mz = pieces.shape
-    sx, sy, sz = Mx + 1, My + 1, Mz + 1
-    N, dN = q1_basis(pieces.xi, grid.h)  # (N, Mx, My, Mz, 8), (..., 8, 3)
-    weight = pieces.volume / v[:, None, None, None]
-    S = np.zeros((n_gimps, sz, sy, sx))
-    gradS = np.zeros((n_gimps, sz, sy, sx, 3))
-    for kz in range(Mz):
-        for ky in range(My):
-            for kx in range(Mx):
-                w = weight[:, kx, ky, kz]
-                for a, (ox, oy, oz) in enumerate(VERTEX_OFFSETS):
-                    S[:, kz + oz, ky + oy, kx + ox] += w * N[:, kx, ky, kz, a]
-                    gradS[:, kz + oz, ky + oy, kx + ox] += w[:, None] * dN[:, kx, ky, kz, a]
-    # stencil node ids; indices beyond the grid only ever carry zero weight: clip them
-    oz, oy, ox = np.meshgrid(np.arange(sz), np.arange(sy), np.arange(sx), indexing="ij")
-    offsets = np.stack([ox.ravel(), oy.ravel(), oz.ravel()], axis=1)  # (ns, 3)
-    node_ijk = np.minimum(pieces.first_cell[:, None, :] + offsets[None], grid.n)
-    return GimpBasis(nodes=grid.node_id(node_ijk), S=S.reshape(n_gimps, -1),
-                     gradS=gradS.reshape(n_gimps, -1, 3))
+    N_all, dN_all = q1_basis(pieces.xi, grid.h)  # (N, Mx, My, Mz, 8), (..., 8, 3)
+    weight_all = pieces.volume / v[:, None, None, None]
+    shapes, which = np.unique(pieces.counts, axis=0, return_inverse=True)
+    groups = []
+    for g, (mx, my, mz) in enumerate(shapes):
+        sel = np.flatnonzero(which.ravel() == g)
+        sx, sy, sz = mx + 1, my + 1, mz + 1
+        S = np.zeros((sel.size, sz, sy, sx))
+        gradS = np.zeros((sel.size, sz, sy, sx, 3))
+        N, dN, weight = N_all[sel], dN_all[sel], weight_all[sel]
+        for kz in range(mz):
+            for ky in range(my):
+                for kx in range(mx):
+                    w = weight[:, kx, ky, kz]
+                    for a, (ox, oy, oz) in enumerate(VERTEX_OFFSETS):
+                        S[:, kz + oz, ky + oy, kx + ox] += w * N[:, kx, ky, kz, a]
+                        gradS[:, kz + oz, ky + oy, kx + ox] += w[:, None] * dN[:, kx, ky, kz, a]
+        offsets = stencil_offsets((mx, my, mz))
+        anchor = pieces.first_cell[sel]
+        groups.append(StencilGroup(
+            shape=(int(mx), int(my), int(mz)), gimps=sel, anchor=anchor, offsets=offsets,
+            nodes=grid.node_id(anchor[:, None, :] + offsets[None]),
+            S=S.reshape(sel.size, -1), gradS=gradS.reshape(sel.size, -1, 3)))
+    return GimpBasis(groups=groups, num_gimps=pieces.volume.shape[0])
 
 
 def cell_fill_fraction(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:

@@ -63,6 +63,12 @@ class StructuredGrid:
         m = self.n + 1
         return ijk[..., 0] + m[0] * (ijk[..., 1] + m[1] * ijk[..., 2])
 
+    def node_ijk(self, node: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`node_id`: (..., 3) integer node coordinates."""
+        m = self.n + 1
+        node = np.asarray(node)
+        return np.stack([node % m[0], (node // m[0]) % m[1], node // (m[0] * m[1])], axis=-1)
+
     def node_coordinates(self) -> np.ndarray:
         """(num_nodes, 3) coordinates of the nodes in structured order (x fastest)."""
         m = self.n + 1

@@ -27,6 +27,7 @@ from mpmx.grid import StructuredGrid
 from mpmx.log import RunLog
 from mpmx.materials.hencky import Hencky
 from mpmx.points import GimpState, fill_block
+from mpmx.timing import Timer
 
 SUMMARY_HEADER = ["pen_factor", "final_height", "avg_stress_zz", "min_rb_pos"]
 
@@ -46,6 +47,7 @@ class Model:
     penalty_factor: float
     eps_N: np.ndarray  # (N,) penalty stiffness per GIMP corner [N/m]
     ghost_value: float  # [Pa]
+    timer: Timer = field(default_factory=Timer)  # seconds per phase, for the log and bench/
 
 
 def build_model(config: dict, comm: MPI.Comm) -> Model:
@@ -168,28 +170,32 @@ def contact_search(model: Model, t_end: float, dt: float):
 
 
 def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
-    bg = model.background
-    pieces, basis, active, partial, n_isolated = locate_points(model)
+    bg, timer = model.background, model.timer
+    with timer("locate"):
+        pieces, basis, active, partial, n_isolated = locate_points(model)
     log.isolated(n_isolated)
-    corners = contact_search(model, t_end, dt)
+    with timer("contact"):
+        corners = contact_search(model, t_end, dt)
     log.contact_search()
     ghost = None
-    if model.ghost_value > 0.0:
-        ghost = bg.ghost_matrix(active, partial, model.ghost_value)
+    with timer("ghost"):
+        if model.ghost_value > 0.0:
+            ghost = bg.ghost_matrix(active, partial, model.ghost_value)
     log.ghost(model.ghost_value)
-    system = StepSystem(model.state, model.materials, basis, bg.node_dofs, bg.num_dofs,
-                        ghost, corners, model.body)
+    system = StepSystem(model.state, model.materials, basis, bg, ghost, corners, model.body,
+                        timer=timer)
     log.contact_sparse()
-    # nodes that no GIMP supports are fixed for the step
-    grid = model.grid
-    supported = np.zeros(grid.num_nodes, dtype=bool)
-    supported[grid.cell_nodes(grid.cell_ijk(np.flatnonzero(active))).ravel()] = True
-    unsupported = bg.node_dofs(np.flatnonzero(~supported)).ravel()
-    fixed = np.unique(np.concatenate([model.bc_dofs, unsupported]))
+    with timer("bcs"):  # nodes that no GIMP supports are fixed for the step
+        grid = model.grid
+        supported = np.zeros(grid.num_nodes, dtype=bool)
+        supported[grid.cell_nodes(grid.cell_ijk(np.flatnonzero(active))).ravel()] = True
+        unsupported = bg.node_dofs(np.flatnonzero(~supported)).ravel()
+        fixed = np.unique(np.concatenate([model.bc_dofs, unsupported]))
     return StepSetup(system=system, fixed=fixed, active_cells=active, n_isolated=n_isolated)
 
 
-def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: RunLog):
+def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
+           timer: Timer | None = None):
     """Stage 3: Newton-Raphson on the free dofs. Returns du, trial state, contact, errors."""
     system = setup.system
     free = np.ones(system.num_dofs, dtype=bool)
@@ -212,15 +218,21 @@ def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: 
             break
         t0 = time.perf_counter()
         du = du + solver.solve(K, -r, setup.fixed)
+        K.destroy()
         solve_time = time.perf_counter() - t0
+        if timer is not None:
+            timer.totals["solve"] += solve_time
+            timer.counts["solve"] += 1
     raise FloatingPointError(f"no convergence in {max_iter} iterations (error {errors[-1]:.3e})")
 
 
 def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: TrialState) -> None:
     """Stage 4: commit the converged increment to the GIMPs (the mesh is reset by not moving it)."""
     st = model.state
-    du_s = du[system.stencil_dofs]  # (N, ns, 3)
-    st.x = st.x + np.einsum("ps,psi->pi", system.basis.S, du_s)
+    x = st.x.copy()
+    for g, dofs in zip(system.basis.groups, system.group_dofs):
+        x[g.gimps] += np.einsum("ps,psi->pi", g.S, du[dofs])
+    st.x = x
     st.F, st.be, st.sigma = trial.F, trial.be, trial.sigma
     st.v = trial.J * st.v0
     # domain half-widths follow the stretch: l = l0 diag(U), U = sqrt(F^T F)
@@ -270,7 +282,7 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
             log.increment_header(t_end)
             try:
                 setup = setup_step(model, t_end, dt, log)
-                du, trial, contact, errors = newton(setup, solver, tol, max_iter, dt, log)
+                du, trial, contact, errors = newton(setup, solver, tol, max_iter, dt, log, model.timer)
                 break
             except (FloatingPointError, np.linalg.LinAlgError) as exc:
                 if dt / 2 < dt_min * (1 - 1e-9):
@@ -283,13 +295,15 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
                 dt /= 2
                 cuts += 1
                 log.cut(str(exc), dt)
-        update_points(model, setup.system, du, trial)
+        with model.timer("update"):
+            update_points(model, setup.system, du, trial)
         increment += 1
         t = t_end
         force = contact.total_force if contact is not None else np.zeros(3)
         history.append(IncrementRecord(increment, t, dt, errors, cuts, force))
         last = t >= 1.0 - 1e-12
-        writer.write_increment(increment, t, du, log, last=last)
+        with model.timer("output"):
+            writer.write_increment(increment, t, du, log, last=last)
         if cuts:
             dt = min(2 * dt, dt_nominal)  # grow back after a cut
 

@@ -4,6 +4,7 @@ import numpy as np
 from conftest import write_input
 from mpi4py import MPI
 from mpmx.config import load_config
+from mpmx.fem import to_scipy
 from mpmx.log import RunLog
 from mpmx.simulation import build_model, setup_step
 
@@ -19,7 +20,7 @@ def condition_number(tmp_path, sliver: float, ghost_factor: float) -> float:
                         MPI.COMM_WORLD)
     model.state.x[:, 2] += sliver
     setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
-    K = setup.system.evaluate(np.zeros(setup.system.num_dofs))[3].toarray()
+    K = to_scipy(setup.system.evaluate(np.zeros(setup.system.num_dofs))[3]).toarray()
     free = np.setdiff1d(np.arange(K.shape[0]), setup.fixed)
     return float(np.linalg.cond(K[np.ix_(free, free)]))
 

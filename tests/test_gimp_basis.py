@@ -50,19 +50,16 @@ def test_gimp_basis_matches_analytic_and_partition_of_unity(origin):
     assert not pieces.clipped.any()
     assert np.allclose(pieces.volume.sum(axis=(1, 2, 3)), v, rtol=1e-13)
     basis = gimp_basis(grid, pieces, v)
-    assert np.allclose(basis.S.sum(axis=1), 1.0, atol=1e-13)
-    assert np.allclose(basis.gradS.sum(axis=1), 0.0, atol=1e-12 / h)
-    S_ref, grad_ref = analytic(grid, x, l, basis.nodes)
-    # stencil nodes clipped at the grid edge repeat a real node with zero weight: compare per GIMP
-    # on the sum over unique nodes
-    for arr, ref in ((basis.S, S_ref), (basis.gradS, grad_ref)):
-        got = np.zeros((n, grid.num_nodes) + arr.shape[2:])
-        np.add.at(got, (np.arange(n)[:, None], basis.nodes), arr)
-        exp = np.zeros_like(got)
-        uniq = [np.unique(row, return_index=True)[1] for row in basis.nodes]
-        for p in range(n):  # test-only loop
-            exp[p, basis.nodes[p, uniq[p]]] = ref[p, uniq[p]]
-        assert np.max(np.abs(got - exp)) < 1e-12 * max(1.0, np.max(np.abs(exp)))
+    assert len(basis.groups) > 1  # GIMPs inside one cell and straddling faces/edges/corners
+    for g in basis.groups:
+        assert np.allclose(g.S.sum(axis=1), 1.0, atol=1e-13)
+        assert np.allclose(g.gradS.sum(axis=1), 0.0, atol=1e-12 / h)
+        assert len(np.unique(g.nodes[0])) == g.nodes.shape[1]  # no node twice in a stencil
+        S_ref, grad_ref = analytic(grid, x[g.gimps], l[g.gimps], g.nodes)
+        assert np.max(np.abs(g.S - S_ref)) < 1e-12
+        assert np.max(np.abs(g.gradS - grad_ref)) < 1e-12 / h
+        # the analytic basis has no support outside the stencil: it really is complete
+        assert np.allclose(S_ref.sum(axis=1), 1.0, atol=1e-12)
 
 
 def test_gimp_at_cell_faces_spans_eight_cells():
@@ -74,9 +71,10 @@ def test_gimp_at_cell_faces_spans_eight_cells():
     _, cells, xi, vol = pieces.flat()
     assert len(vol) == 8 and np.allclose(vol, 0.001)
     assert len(np.unique(grid.cell_id(cells))) == 8
-    basis = gimp_basis(grid, pieces, v)
+    (g,) = gimp_basis(grid, pieces, v).groups
+    assert g.shape == (2, 2, 2) and g.nodes.shape == (1, 27)
     mid = grid.node_id(np.array([1, 1, 1]))
-    assert basis.S[0, basis.nodes[0] == mid][0] == pytest.approx((1 - (0.01) / (2 * 0.4 * 0.1)) ** 3)
+    assert g.S[0, g.nodes[0] == mid][0] == pytest.approx((1 - (0.01) / (2 * 0.4 * 0.1)) ** 3)
 
 
 def test_clipping_outside_grid_keeps_partition_of_unity():
@@ -87,9 +85,9 @@ def test_clipping_outside_grid_keeps_partition_of_unity():
     pieces = split_gimps(grid, x, l, v)
     assert pieces.clipped[0]
     assert pieces.volume.sum() == pytest.approx(0.008)
-    basis = gimp_basis(grid, pieces, v)
-    assert basis.S.sum() == pytest.approx(1.0)
-    assert np.allclose(basis.gradS.sum(axis=1), 0.0, atol=1e-12)
+    (g,) = gimp_basis(grid, pieces, v).groups
+    assert g.S.sum() == pytest.approx(1.0)
+    assert np.allclose(g.gradS.sum(axis=1), 0.0, atol=1e-12)
 
 
 def test_fill_fraction_and_isolated_points():

@@ -4,6 +4,7 @@ import pytest
 
 from conftest import write_input
 from mpmx.config import load_config
+from mpmx.fem import to_scipy
 from mpmx.log import RunLog
 from mpmx.simulation import build_model, setup_step
 from mpi4py import MPI
@@ -58,12 +59,13 @@ def test_tangent_matches_finite_difference_of_residual(tmp_path):
     r_plus = system.evaluate(du + h * direction, tangent=False)[0]
     r_minus = system.evaluate(du - h * direction, tangent=False)[0]
     fd = (r_plus - r_minus) / (2 * h)
+    K = to_scipy(K)
     Kd = K @ direction
     rel = np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free])
     print(f"tangent vs finite difference: relative error {rel:.2e}")
     assert rel < 1e-5, rel
     # the check has teeth: dropping the geometric or contact part breaks it
-    contact_part = system.contact_tangent(contact) @ direction
+    contact_part = to_scipy(system.contact_tangent(contact)) @ direction
     assert np.linalg.norm((fd - (Kd - contact_part))[free]) / np.linalg.norm(Kd[free]) > 1e-2
 
 

@@ -29,6 +29,7 @@ class ContactCorners:
 
     owner: np.ndarray  # (nc,) GIMP index
     X: np.ndarray  # (nc, 3) start-of-step corner positions
+    cell: np.ndarray  # (nc,) structured id of the cell holding the corner
     nodes: np.ndarray  # (nc, 8) structured node ids of the cell holding the corner
     N: np.ndarray  # (nc, 8) Q1 basis of those nodes at the corner
     eps_N: np.ndarray  # (nc,) penalty stiffness [N/m]
@@ -48,7 +49,8 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, eps_N_gimp: 
     owner = keep // 8
     ijk, xi = grid.locate(X)
     N, _ = q1_basis(xi, grid.h)
-    return ContactCorners(owner=owner, X=X, nodes=grid.cell_nodes(ijk), N=N, eps_N=eps_N_gimp[owner])
+    return ContactCorners(owner=owner, X=X, cell=grid.cell_id(ijk), nodes=grid.cell_nodes(ijk), N=N,
+                          eps_N=eps_N_gimp[owner])
 
 
 @dataclass

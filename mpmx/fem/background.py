@@ -49,7 +49,8 @@ class Background:
         X = self.V.tabulate_dof_coordinates()[: self.num_blocks]
         node_ijk = np.rint((X - grid.origin) / grid.h).astype(np.int64)
         self.node_block = np.full(grid.num_nodes, -1, dtype=np.int64)
-        self.node_block[grid.node_id(node_ijk)] = np.arange(self.num_blocks)
+        self.block_node = grid.node_id(node_ijk)  # dolfinx dof block -> structured node id
+        self.node_block[self.block_node] = np.arange(self.num_blocks)
 
         # structured cell id -> dolfinx local cell
         tdim = self.mesh.topology.dim
@@ -115,6 +116,23 @@ class Background:
         return g.node_coordinates(), g.cell_nodes(cells)
 
 
+def block_matrix(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, num_blocks: int,
+                 comm: MPI.Comm = MPI.COMM_SELF) -> PETSc.Mat:
+    """PETSc BAIJ matrix with 3x3 blocks from a block-CSR pattern (sorted columns per row) and
+    the values ``data`` (nnzb * 9,) stored row-major within each block."""
+    A = PETSc.Mat().createBAIJ(size=(3 * num_blocks, 3 * num_blocks), bsize=3,
+                               csr=(indptr.astype(PETSc.IntType), indices.astype(PETSc.IntType),
+                                    data), comm=comm)
+    A.assemble()
+    return A
+
+
+def to_scipy(A: PETSc.Mat) -> sp.csr_matrix:
+    """A serial PETSc matrix as scipy CSR (for checks)."""
+    indptr, indices, data = A.convert("aij").getValuesCSR()
+    return sp.csr_matrix((data, indices, indptr), shape=A.getSize())
+
+
 class LinearSolver:
     """PETSc KSP for K du = -r with Dirichlet dofs eliminated by zeroing rows and columns.
 
@@ -140,16 +158,9 @@ class LinearSolver:
                 pc.setFactorSolverType(kind)
         self.last_time = 0.0
 
-    def solve(self, K: sp.csr_matrix, rhs: np.ndarray, fixed: np.ndarray) -> np.ndarray:
-        """Solve ``K x = rhs`` with ``x[fixed] = 0``; ``K`` scipy CSR in dof numbering."""
+    def solve(self, A: PETSc.Mat, rhs: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+        """Solve ``A x = rhs`` with ``x[fixed] = 0``; ``A`` is modified (rows/columns zeroed)."""
         t0 = time.perf_counter()
-        K = K.tocsr()
-        K.sort_indices()
-        n = K.shape[0]
-        A = PETSc.Mat().createAIJ(size=(n, n), csr=(K.indptr.astype(PETSc.IntType),
-                                                    K.indices.astype(PETSc.IntType), K.data),
-                                  comm=self.comm)
-        A.assemble()
         fixed = fixed.astype(PETSc.IntType)
         A.zeroRowsColumns(fixed, diag=1.0)
         b = A.createVecRight()
@@ -162,6 +173,6 @@ class LinearSolver:
         if reason < 0:
             raise FloatingPointError(f"linear solve failed (KSP reason {reason})")
         out = x.array.copy()
-        A.destroy(); b.destroy(); x.destroy()
+        b.destroy(); x.destroy()
         self.last_time = time.perf_counter() - t0
         return out
