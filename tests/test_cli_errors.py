@@ -18,12 +18,13 @@ from mpmx.errors import InputError, SolverError
 
 ROOT = Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "examples" / "contact_cube" / "input_data.json"
+CUBE_STL = (ROOT / "meshes" / "cube.stl").read_bytes()  # a closed surface: the loader reads it
 
 
 def write_case(folder: Path, data: Any) -> Path:
     """folder/input_data.json (str data verbatim) with a cube.stl beside it."""
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "cube.stl").write_text("solid cube\nendsolid cube\n")
+    (folder / "cube.stl").write_bytes(CUBE_STL)
     path = folder / "input_data.json"
     path.write_text(data if isinstance(data, str) else json.dumps(data, indent=4))
     return path
@@ -62,12 +63,27 @@ def _bad_nu() -> dict:
     return data
 
 
+def _huge_mesh() -> dict:
+    data = _tutorial()
+    data["Mesh"].update({f"domain size {a}": 800.0 for a in "xyz"})  # 2000^3 cells
+    return data
+
+
+def _gimps_not_whole() -> dict:
+    data = _tutorial()
+    data["Initial GIMP distribution"]["Initial GIMP distribution z"] = 0.7
+    return data
+
+
 BAD_FILES = {
     "malformed JSON": ('{"Mesh": {"dx refined": 0.4\n', "malformed JSON at line 2"),
     "missing block": (_without_mesh(), "Mesh: required block is missing"),
     "misspelt key": (_misspelt(), "Mesh.dx refine: unknown key; did you mean 'dx refined'?"),
     "missing STL": (_missing_stl(), "Rigid body.geometry: file 'no_such_body.stl' not found"),
     "bad nu": (_bad_nu(), "Material.layers[0].assigned material properties.nu:"),
+    "too big for memory": (_huge_mesh(), "Mesh, Initial GIMP distribution: the run (8e+09 cells"),
+    "GIMPs not whole spacings": (_gimps_not_whole(), "Initial GIMP distribution.Initial GIMP "
+                                 "distribution z: 0.7 is not a whole number of GIMP spacings"),
 }
 
 
@@ -80,6 +96,20 @@ def test_bad_input_exits_2(tmp_path: Path, data: Any, expected: str) -> None:
     assert "Traceback" not in result.stderr + result.stdout
     assert not (tmp_path / "case" / "output").exists()
     assert not (tmp_path / "output").exists()
+
+
+def test_open_stl_exits_2_before_any_work(tmp_path: Path) -> None:
+    import trimesh
+
+    path = write_case(tmp_path / "case", _tutorial())
+    cube = trimesh.load(ROOT / "meshes" / "cube.stl", force="mesh")
+    trimesh.Trimesh(cube.vertices, cube.faces[:-1], process=False).export(
+        tmp_path / "case" / "cube.stl")
+    result = run_cli("run", str(path), cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert "Rigid body.geometry: " in result.stderr and "not watertight" in result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+    assert not (tmp_path / "case" / "output").exists()
 
 
 def test_missing_input_file_exits_2(tmp_path: Path) -> None:

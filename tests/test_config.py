@@ -16,7 +16,7 @@ from mpmx.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
 TUTORIAL = ROOT / "examples" / "contact_cube" / "input_data.json"
-STL = "solid cube\nendsolid cube\n"  # only its existence is checked when loading
+CUBE_STL = (ROOT / "meshes" / "cube.stl").read_bytes()  # a closed surface: the loader reads it
 
 
 @pytest.fixture
@@ -31,7 +31,7 @@ def write_case(folder: Path, data: Any, *, stl: bool = True) -> Path:
     path = folder / "input_data.json"
     path.write_text(data if isinstance(data, str) else json.dumps(data, indent=4))
     if stl:
-        (folder / "cube.stl").write_text(STL)
+        (folder / "cube.stl").write_bytes(CUBE_STL)
     return path
 
 
@@ -113,7 +113,7 @@ def test_integral_float_is_an_integer(tmp_path: Path, tutorial: dict) -> None:
 def test_paths_relative_to_the_input_folder(tmp_path: Path, tutorial: dict,
                                             monkeypatch: pytest.MonkeyPatch) -> None:
     (tmp_path / "bodies").mkdir()
-    (tmp_path / "bodies" / "punch.stl").write_text(STL)
+    (tmp_path / "bodies" / "punch.stl").write_bytes(CUBE_STL)
     tutorial["Rigid body"]["geometry"] = "../bodies/punch.stl"
     tutorial["Output Data"]["output directory"] = "../results"
     monkeypatch.chdir(ROOT)  # the current folder plays no part
@@ -126,14 +126,14 @@ def test_geometry_falls_back_to_the_meshes_folder(tmp_path: Path, tutorial: dict
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     shipped = tmp_path / "meshes"
     shipped.mkdir()
-    (shipped / "cube.stl").write_text(STL)
+    (shipped / "cube.stl").write_bytes(CUBE_STL)
     monkeypatch.setattr(loader, "meshes_dir", lambda: shipped)
     config = load_config(write_case(tmp_path / "case", tutorial, stl=False))
     assert config["Rigid body"]["geometry"] == str(shipped / "cube.stl")
 
 
 def test_resolve_file(tmp_path: Path) -> None:
-    (tmp_path / "a.stl").write_text(STL)
+    (tmp_path / "a.stl").write_bytes(CUBE_STL)
     assert resolve_file("a.stl", tmp_path) == tmp_path / "a.stl"
     assert resolve_file(tmp_path / "a.stl", "/nowhere") == tmp_path / "a.stl"
     with pytest.raises(InputError) as info:
@@ -192,7 +192,8 @@ BAD = {
     "string for number": (_set("Mesh", "domain size x", "0.8"),
                           "Mesh.domain size x: expected a number > 0, got '0.8'"),
     "non-integral integer": (_set("Solver", "number of increments", 2.5),
-                             "Solver.number of increments: expected an integer >= 1, got 2.5"),
+                             "Solver.number of increments: expected an integer between 1 and "
+                             "1000000, got 2.5"),
     "wrong choice": (_set("Boundary conditions", "neg x-plane", "rollers"),
                      "Boundary conditions.neg x-plane: expected one of 'roller', 'free', "
                      "got 'rollers'; did you mean 'roller'?"),
@@ -219,6 +220,43 @@ BAD = {
     "GIMPs per element": (_set(GIMP, "GIMPs per element", 9),
                           f"{GIMP}.GIMPs per element: expected an integer between 1 and 8, "
                           "got 9"),
+    "GIMPs not whole spacings": (_set(GIMP, "Initial GIMP distribution y", 0.7),
+                                 f"{GIMP}.Initial GIMP distribution y: 0.7 is not a whole number "
+                                 "of GIMP spacings: GIMP spacing 'dx refined' / 'GIMPs per "
+                                 "element' = 0.2 (3.5 spacings)"),
+    "GIMP box empty": (_set(GIMP, "Initial GIMP distribution x", 0.05),
+                       f"{GIMP}.Initial GIMP distribution x: the GIMP box is empty: 0.05 is less "
+                       "than one GIMP spacing"),
+    "too many increments": (_set("Solver", "number of increments", 2_000_000),
+                            "Solver.number of increments: expected an integer between 1 and "
+                            "1000000, got 2000000"),
+    "too many iterations": (_set("Solver", "max iterations", 10**6),
+                            "Solver.max iterations: expected an integer between 1 and 1000"),
+    "too many cuts": (_set("Solver", "max increment cuts", 1e300),
+                      "Solver.max increment cuts: expected an integer between 0 and 40"),
+    "huge integer": (_set("Solver", "number of increments", 10**400),
+                     "Solver.number of increments: expected an integer between 1 and 1000000"),
+    "two layers": (lambda d: d["Material"].update(
+                       {"number of layers": 2, "layers": d["Material"]["layers"] * 2}),
+                   "Material.layers: 2 layers given; only one is supported so far"),
+    "mesh too far from 0": (_set("Mesh", "domain origin z", 1e12),
+                            "Mesh.domain origin z: the mesh reaches 2.5e+12 cells of 'dx refined' "
+                            "= 0.4 from 0 in z, more than 1e+09: its nodes cannot be resolved"),
+    "infinitely many cells": (_set("Mesh", "dx refined", 1e-320),
+                              "Mesh.domain size x: the mesh reaches inf cells"),
+    "NUL in geometry": (_set("Rigid body", "geometry", "cu\0be.stl"),
+                        "Rigid body.geometry: 'cu\\x00be.stl' contains a NUL character"),
+    "unknown ~user": (_set("Rigid body", "geometry", "~no_such_user_mpmx/cube.stl"),
+                      "Rigid body.geometry: cannot expand '~' in '~no_such_user_mpmx/cube.stl'"),
+    "name too long": (_set("Rigid body", "geometry", "c" * 5000 + ".stl"),
+                      "Rigid body.geometry: file 'ccc"),
+    "output folder is a file": (_set("Output Data", "output directory", "cube.stl"),
+                                "Output Data.output directory: '"),
+    "output folder under a file": (_set("Output Data", "output directory", "cube.stl/out"),
+                                   "Output Data.output directory: cannot make the folder '"),
+    "NUL in output folder": (_set("Output Data", "output directory", "out\0put"),
+                             "Output Data.output directory: 'out\\x00put' contains a NUL "
+                             "character"),
 }
 
 
@@ -303,3 +341,166 @@ def test_docs_are_up_to_date() -> None:
     assert docs.read_text() == schema_markdown(), (
         "docs/input_format.md is stale: run `python -m mpmx.config.schema > "
         "docs/input_format.md`")
+
+
+# --- the rigid body's STL file --------------------------------------------------------------
+
+def _cube() -> "trimesh.Trimesh":
+    import trimesh
+
+    return trimesh.load(ROOT / "meshes" / "cube.stl", force="mesh")
+
+
+def _stl_bytes(vertices, faces) -> bytes:
+    import trimesh
+
+    return trimesh.Trimesh(vertices, faces, process=False).export(file_type="stl")
+
+
+def _open_cube() -> bytes:
+    cube = _cube()
+    return _stl_bytes(cube.vertices, cube.faces[:-1])
+
+
+def _nan_cube() -> bytes:
+    cube = _cube()
+    vertices = cube.vertices.copy()
+    vertices[0] = math.nan
+    return _stl_bytes(vertices, cube.faces)
+
+
+def _flat_cube() -> bytes:
+    cube = _cube()
+    return _stl_bytes(cube.vertices * [1.0, 1.0, 0.0], cube.faces)
+
+
+BAD_STL = {
+    "empty ASCII STL": (b"solid cube\nendsolid cube\n", "holds no triangles"),
+    "binary junk": (bytes(range(256)) * 3, "holds no triangles"),
+    "empty file": (b"", "holds no triangles"),
+    "truncated binary STL": (CUBE_STL[:84 + 50 * 5 + 10], "holds no triangles"),
+    "open surface": (_open_cube(), "is not a closed surface (not watertight)"),
+    "NaN vertex": (_nan_cube(), "is not a closed surface"),
+    "flat surface": (_flat_cube(), "is not a closed surface"),
+}
+
+
+@pytest.mark.parametrize("content, expected", BAD_STL.values(), ids=BAD_STL.keys())
+def test_bad_stl_is_refused_when_loading(tmp_path: Path, tutorial: dict, content: bytes,
+                                         expected: str) -> None:
+    path = write_case(tmp_path, tutorial)
+    (tmp_path / "cube.stl").write_bytes(content)
+    [line] = problems(path)
+    assert line.startswith(f"Rigid body.geometry: {tmp_path / 'cube.stl'}"), line
+    assert expected in line, line
+    assert not (tmp_path / "output").exists()
+
+
+def test_stl_trimesh_cannot_read(tmp_path: Path, tutorial: dict,
+                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    import trimesh
+
+    def fail(*args: Any, **kwargs: Any) -> None:
+        raise struct_error("unpack requires a buffer of 50 bytes")
+
+    struct_error = type("error", (Exception,), {})
+    monkeypatch.setattr(trimesh, "load", fail)
+    [line] = problems(write_case(tmp_path, tutorial))
+    assert line.startswith(f"Rigid body.geometry: cannot read STL file {tmp_path / 'cube.stl'}: "
+                           "error: unpack requires"), line
+
+
+def test_stl_problem_accepts_the_shipped_cube() -> None:
+    assert loader.stl_problem(ROOT / "meshes" / "cube.stl") is None
+
+
+def test_stl_folder_is_not_a_file(tmp_path: Path, tutorial: dict) -> None:
+    tutorial["Rigid body"]["geometry"] = "body.stl"
+    path = write_case(tmp_path, tutorial)
+    (tmp_path / "body.stl").mkdir()
+    [line] = problems(path)
+    assert line.startswith("Rigid body.geometry: file 'body.stl' not found"), line
+
+
+def test_long_file_name_is_shortened(tmp_path: Path, tutorial: dict) -> None:
+    tutorial["Rigid body"]["geometry"] = "c" * 5000 + ".stl"
+    [line] = problems(write_case(tmp_path, tutorial))
+    assert len(line) < 400 and "ccc...ccc" in line and line.endswith(str(loader.meshes_dir()))
+
+
+def test_missing_output_folder_is_fine_and_not_made(tmp_path: Path, tutorial: dict) -> None:
+    tutorial["Output Data"]["output directory"] = "a/b/c"
+    config = load_config(write_case(tmp_path, tutorial))
+    assert config["Output Data"]["output directory"] == str(tmp_path / "a" / "b" / "c")
+    assert not (tmp_path / "a").exists()
+
+
+# --- memory ---------------------------------------------------------------------------------
+
+def test_memory_estimate_of_the_tutorial(tmp_path: Path, tutorial: dict) -> None:
+    from mpmx import resources
+
+    config = load_config(write_case(tmp_path, tutorial))
+    est = resources.estimate(config)
+    # 2x2x2 cells of 0.4 m, 2 GIMPs per cell edge in a 0.8 m box: 4^3 GIMPs, 3 x 3^3 dofs
+    assert (est.cells, est.n_dofs, est.n_gimps) == (8, 81, 64)
+    expected = 1.5 * (64 * 1024 + 64 * 81 * 81 * 8 + min(81 * 375, 81 * 81) * 16)
+    assert resources.estimate_memory(config) == int(expected)
+    resources.check_memory(config, available=int(expected) + 1)
+    with pytest.raises(InputError) as info:
+        resources.check_memory(config, available=int(expected) - 1)
+    assert "needs about 0.00529 GB, this machine has 0.00529 GB available" in str(info.value)
+
+
+def test_huge_mesh_is_refused_at_once(tmp_path: Path, tutorial: dict) -> None:
+    import time
+    import tracemalloc
+
+    tutorial["Mesh"].update({f"domain size {a}": 800.0 for a in "xyz"})  # 2000^3 cells of 0.4
+    path = write_case(tmp_path, tutorial)
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    try:
+        [line] = problems(path)
+        elapsed = time.perf_counter() - t0
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert line.startswith("Mesh, Initial GIMP distribution: the run (8e+09 cells, 2.4e+10 dofs, "
+                           "64 GIMPs) needs about 2.16e+05 GB, this machine has "), line
+    assert line.endswith(" GB available (MemAvailable in /proc/meminfo)"), line
+    assert elapsed < 1.0 and peak < 50e6, (elapsed, peak)
+    assert not (tmp_path / "output").exists()
+
+
+def test_memory_counts_the_gimps(tmp_path: Path, tutorial: dict) -> None:
+    from mpmx import resources
+
+    # 8^3 GIMPs per cell over 0.8 m: 16^3 GIMPs, the assembly chunk is full
+    tutorial[GIMP]["GIMPs per element"] = 8
+    est = resources.estimate(load_config(write_case(tmp_path, tutorial)))
+    assert est.n_gimps == 16**3
+    assert est.state_bytes == 16**3 * 1024
+    assert est.assembly_bytes == 2048 * 81 * 81 * 8
+
+
+def test_available_memory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from mpmx import resources
+
+    meminfo = tmp_path / "meminfo"
+    meminfo.write_text("MemTotal:       24576000 kB\nMemFree:        1000 kB\n"
+                       "MemAvailable:   2048 kB\n")
+    monkeypatch.setattr(resources, "MEMINFO", meminfo)
+    assert resources.available_memory() == 2048 * 1024
+    meminfo.write_text("MemTotal: 1 kB\n")
+    assert resources.available_memory() is None
+    monkeypatch.setattr(resources, "MEMINFO", tmp_path / "absent")
+    assert resources.available_memory() is None
+    resources.check_memory({}, available=None)  # nothing to compare with: no check
+
+
+def test_memory_is_checked_only_after_the_other_checks(tmp_path: Path, tutorial: dict) -> None:
+    tutorial["Mesh"].update({f"domain size {a}": 800.0 for a in "xyz"})
+    tutorial["Solver"]["tolerance"] = -1
+    assert problems(write_case(tmp_path, tutorial)) == [
+        "Solver.tolerance: expected a number > 0, got -1"]

@@ -49,12 +49,16 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
     _resolve_refs(config, config)
     _check_mesh_cells(config, errors)
     _check_gimps_inside_mesh(config, errors)
+    _check_gimp_spacing(config, errors)
     _check_layer_count(config, errors)
     _resolve_paths(config, input_path.parent, errors)
     if errors:
         raise InputError("\n".join(errors))
     config["_input_path"] = input_path
     config["_input_dir"] = input_path.parent
+    from mpmx.resources import check_memory
+
+    check_memory(config)  # last: it needs every count checked
     return config
 
 
@@ -65,7 +69,10 @@ def resolve_file(name: str | os.PathLike, input_dir: str | os.PathLike, *,
 
     Raises :class:`~mpmx.errors.InputError` naming ``key`` and the places looked in.
     """
-    found, message = _locate(name, Path(input_dir), key)
+    try:
+        found, message = _locate(name, Path(input_dir), key)
+    except ValueError as exc:
+        raise InputError(f"{key}: {exc}") from None
     if found is None:
         raise InputError(message)
     return found
@@ -119,6 +126,8 @@ def _read_json(path: Path) -> Any:
                          f"{exc.msg}{hint}") from None
     except RecursionError:
         raise InputError(f"{path}: malformed JSON: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise InputError(f"{path}: malformed JSON: {exc}") from None
 
 
 # ------------------------------------------------------------------------------------------
@@ -180,9 +189,11 @@ def _check_scalar(value: Any, key: Key) -> Any:
         raise bad
     if key.kind == "choice" and value not in key.choices:
         raise ValueError(f"{bad}{_suggest(value, key.choices)}")
-    if key.kind == "path" and (not value.strip() or
-                               not value.lower().endswith(key.suffix.lower())):
-        raise bad
+    if key.kind == "path":
+        if not value.strip() or not value.lower().endswith(key.suffix.lower()):
+            raise bad
+        if "\0" in value:
+            raise ValueError(f"{_show(value)} contains a NUL character")
     return value
 
 
@@ -261,16 +272,25 @@ def _valid(*values: Any) -> bool:
 
 
 def _check_mesh_cells(config: dict[str, Any], errors: list[str]) -> None:
-    """Each domain size must be a whole number (>= 1) of cells of ``dx refined``."""
-    from mpmx.config.schema import GEOMETRY_RTOL
+    """Each domain size must be a whole number (>= 1) of cells of ``dx refined``, and every
+    coordinate within MAX_CELLS_FROM_ZERO cells of 0."""
+    from mpmx.config.schema import GEOMETRY_RTOL, MAX_CELLS_FROM_ZERO
 
     mesh = _block(config, "Mesh")
     dx = mesh.get("dx refined")
     for a in "xyz":
-        size = mesh.get(f"domain size {a}")
+        size, lo = mesh.get(f"domain size {a}"), mesh.get(f"domain origin {a}")
         if not _valid(dx, size):
             continue
         cells = size / dx
+        reach = max(abs(lo), abs(lo + size)) / dx if _valid(lo) else cells
+        if not (math.isfinite(reach) and reach <= MAX_CELLS_FROM_ZERO):
+            name = "domain origin" if _valid(lo) and abs(lo) / dx > MAX_CELLS_FROM_ZERO \
+                else "domain size"
+            errors.append(f"Mesh.{name} {a}: the mesh reaches {reach:.3g} cells of "
+                          f"'dx refined' = {dx:.10g} from 0 in {a}, more than "
+                          f"{MAX_CELLS_FROM_ZERO:.0e}: its nodes cannot be resolved")
+            continue
         if round(cells) < 1 or abs(cells - round(cells)) > GEOMETRY_RTOL * cells:
             errors.append(f"Mesh.domain size {a}: {size:.10g} is not a whole number of cells "
                           f"of 'dx refined' = {dx:.10g} ({cells:.10g} cells)")
@@ -299,44 +319,160 @@ def _check_gimps_inside_mesh(config: dict[str, Any], errors: list[str]) -> None:
                           f"mesh: {span}")
 
 
+def _check_gimp_spacing(config: dict[str, Any], errors: list[str]) -> None:
+    """Each GIMP extent must be a whole number (>= 1) of GIMP spacings."""
+    from mpmx.config.schema import GEOMETRY_RTOL
+
+    dx = _block(config, "Mesh").get("dx refined")
+    gimps = _block(config, "Initial GIMP distribution")
+    per = gimps.get("GIMPs per element")
+    if not _valid(dx, per):
+        return
+    spacing = dx / per
+    where = "Initial GIMP distribution.Initial GIMP distribution"
+    what = f"GIMP spacing 'dx refined' / 'GIMPs per element' = {spacing:.10g}"
+    for a in "xyz":
+        extent = gimps.get(f"Initial GIMP distribution {a}")
+        if not _valid(extent):
+            continue
+        count = extent / spacing
+        if not math.isfinite(count):
+            errors.append(f"{where} {a}: {extent:.10g} is too many GIMP spacings ({what})")
+        elif round(count) < 1:
+            errors.append(f"{where} {a}: the GIMP box is empty: {extent:.10g} is less than one "
+                          f"{what}")
+        elif abs(count - round(count)) > GEOMETRY_RTOL * count:
+            errors.append(f"{where} {a}: {extent:.10g} is not a whole number of GIMP spacings: "
+                          f"{what} ({count:.10g} spacings)")
+
+
 def _check_layer_count(config: dict[str, Any], errors: list[str]) -> None:
     material = _block(config, "Material")
     count, layers = material.get("number of layers"), material.get("layers")
     if _valid(count, layers) and count != len(layers):
         errors.append(f"Material.number of layers: {count}, but 'layers' has {len(layers)} "
                       f"entr{'y' if len(layers) == 1 else 'ies'}")
+    elif _valid(layers) and len(layers) > 1:
+        errors.append(f"Material.layers: {len(layers)} layers given; only one is supported "
+                      "so far")
+
+
+def stl_problem(path: str | os.PathLike) -> str | None:
+    """Why the STL file ``path`` cannot be a rigid body, or None when it is a closed surface.
+
+    Reads it as :meth:`mpmx.contact.rigid.RigidBody.from_stl` does (trimesh, vertices merged).
+    """
+    import numpy as np
+    import trimesh  # lazily: loading an input without a rigid body needs no trimesh
+
+    try:
+        with np.errstate(all="ignore"):
+            surface = trimesh.load(str(path), force="mesh", file_type="stl")
+    except Exception as exc:  # trimesh raises many kinds
+        return f"cannot read STL file {path}: {type(exc).__name__}: {exc}"
+    if not isinstance(surface, trimesh.Trimesh) or len(surface.faces) == 0:
+        return f"{path} holds no triangles (an empty or unreadable STL file)"
+    if not np.all(np.isfinite(surface.vertices)):
+        return f"{path} has vertex coordinates that are NaN or infinite"
+    with np.errstate(all="ignore"):
+        surface.merge_vertices()
+        if not surface.is_watertight:
+            return f"{path} is not a closed surface (not watertight): the rigid body must " \
+                   "enclose a volume"
+        size = float(np.max(surface.extents))
+        volume = abs(float(surface.volume))
+    if not (math.isfinite(volume) and volume > 1e-9 * size**3):
+        return f"{path} encloses no volume (a flat or degenerate surface)"
+    return None
 
 
 # ------------------------------------------------------------------------------------------
 # Files and folders
 # ------------------------------------------------------------------------------------------
 
+def _expand(name: str | os.PathLike) -> Path:
+    """``name`` with ``~`` expanded; ValueError for a NUL character or an unknown ``~user``."""
+    if "\0" in os.fspath(name):
+        raise ValueError(f"{_show(os.fspath(name))} contains a NUL character")
+    try:
+        return Path(name).expanduser()
+    except RuntimeError as exc:  # ~user that does not exist, or no home folder
+        raise ValueError(f"cannot expand '~' in {_show(os.fspath(name))}: {exc}") from None
+
+
+def _is_file(path: Path) -> bool:
+    """Path.is_file that also says False for a name the file system refuses (too long,
+    not encodable)."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
+
+
 def _locate(name: str | os.PathLike, input_dir: Path, key: str) -> tuple[Path | None, str]:
-    """The file found (or None) and the message to give when it is not."""
-    wanted = Path(name).expanduser()
+    """The file found (or None) and the message to give when it is not.
+
+    Raises ValueError for a name that cannot be a file name (see :func:`_expand`).
+    """
+    wanted = _expand(name)
     if wanted.is_absolute():
         candidates = [wanted]
     else:
         candidates = [input_dir / wanted, meshes_dir() / wanted]
     for candidate in candidates:
-        if candidate.is_file():
+        if _is_file(candidate):
             return Path(os.path.abspath(candidate)), ""
+    shown = _shorten(os.fspath(name))
     if wanted.is_absolute():
-        return None, f"{key}: file '{name}' not found"
-    return None, (f"{key}: file '{name}' not found in the input file's folder {input_dir} "
+        return None, f"{key}: file '{shown}' not found"
+    return None, (f"{key}: file '{shown}' not found in the input file's folder {input_dir} "
                   f"nor in the mpmx meshes folder {meshes_dir()}")
 
 
+def _shorten(name: str, limit: int = 120) -> str:
+    """A long file name cut in the middle, for messages."""
+    return name if len(name) <= limit else f"{name[:limit - 30]}...{name[-25:]}"
+
+
+def _folder_problem(folder: Path) -> str | None:
+    """Why ``folder`` cannot be used (or made) as the output folder, or None. Touches nothing."""
+    try:
+        if folder.exists():
+            return None if folder.is_dir() else f"'{folder}' exists and is not a folder"
+        for parent in folder.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    return f"cannot make the folder '{folder}': '{parent}' is a file"
+                return None
+    except (OSError, ValueError) as exc:
+        return f"'{folder}' cannot be a folder: {getattr(exc, 'strerror', None) or exc}"
+    return None
+
+
 def _resolve_paths(config: dict[str, Any], input_dir: Path, errors: list[str]) -> None:
-    """Rigid body geometry -> absolute file path; output directory -> absolute folder path."""
+    """Rigid body geometry -> absolute file path of a closed STL surface; output directory ->
+    absolute folder path that is or can be made a folder."""
     rigid = config.get("Rigid body")
     if isinstance(rigid, dict) and _valid(rigid.get("geometry")):
-        found, message = _locate(rigid["geometry"], input_dir, "Rigid body.geometry")
+        try:
+            found, message = _locate(rigid["geometry"], input_dir, "Rigid body.geometry")
+        except ValueError as exc:
+            found, message = None, f"Rigid body.geometry: {exc}"
         if found is None:
             errors.append(message)
         else:
             rigid["geometry"] = str(found)
+            problem = stl_problem(found)
+            if problem:
+                errors.append(f"Rigid body.geometry: {problem}")
     output = _block(config, "Output Data")
     if _valid(output.get("output directory")):
-        folder = Path(output["output directory"]).expanduser()
-        output["output directory"] = os.path.normpath(input_dir / folder)
+        try:
+            folder = Path(os.path.normpath(input_dir / _expand(output["output directory"])))
+        except ValueError as exc:
+            errors.append(f"Output Data.output directory: {exc}")
+            return
+        problem = _folder_problem(folder)
+        if problem:
+            errors.append(f"Output Data.output directory: {problem}")
+        output["output directory"] = str(folder)

@@ -127,6 +127,12 @@ def _xyz(make: Callable[[str], Key], name: str) -> dict[str, Key]:
 
 
 YES_NO = ("yes", "no")
+
+#: The most load increments a run may ask for.
+MAX_INCREMENTS = 1_000_000
+#: Mesh coordinates may lie at most this many cells of ``dx refined`` from 0, so that every
+#: node stays resolved in double precision (and cell counts stay countable).
+MAX_CELLS_FROM_ZERO = 10**9
 FACES = ("neg x-plane", "pos x-plane", "neg y-plane", "pos y-plane", "neg z-plane", "pos z-plane")
 
 # ------------------------------------------------------------------------------------------
@@ -183,17 +189,18 @@ SCHEMA: dict[str, Key] = {
         "solve type": choice("Only quasi-static analysis for now.", ("static",)),
         "load type": choice("What drives the problem.", ("rigid body displacement",)),
         "number of increments": integer("Load increments over the run (pseudo-time step "
-                                        "1 / number).", ge=1),
+                                        "1 / number).", ge=1, le=MAX_INCREMENTS),
         "tolerance": number("Newton converges when |residual| / |reference force| falls "
                             "below this.", 1e-9, gt=0),
         "max iterations": integer("Newton iterations allowed per increment before it is cut.",
-                                  20, ge=1),
+                                  20, ge=1, le=1000),
         "ghost factor": number("Ghost penalty gamma = factor * E; 0 switches it off.", 1.0, ge=0),
         "linear solver": choice("Linear solver for the Newton systems; `auto` picks a direct "
                                 "solver that is available.",
                                 ("auto", "mumps", "superlu_dist", "petsc-lu", "cg-gamg"), "auto"),
-        "max increment cuts": integer("How many times a failing increment may be halved.",
-                                      8, ge=0),
+        "max increment cuts": integer("How many times a failing increment may be halved "
+                                      "(the smallest increment is 1 / (number of increments "
+                                      "x 2^cuts)).", 8, ge=0, le=40),
     }),
     "Output Data": block("What is written, and where.", {
         "vtu data": choice("Write the GIMPs and the mesh as VTU files.", YES_NO, "yes"),
@@ -214,9 +221,24 @@ GEOMETRY_RTOL = 1e-9
 CROSS_CHECKS: tuple[str, ...] = (
     "Each `Mesh` `domain size` is a whole number (at least 1) of `dx refined` "
     f"(relative tolerance {GEOMETRY_RTOL:g}).",
+    f"Every mesh coordinate lies within {MAX_CELLS_FROM_ZERO:.0e} cells of `dx refined` from 0 "
+    "(farther out, double precision cannot tell the nodes apart).",
     "The box filled with GIMPs (origin to origin + extent) lies inside the mesh box.",
-    "`Material` `number of layers` equals the number of entries in `layers`.",
-    "The `Rigid body` `geometry` file exists.",
+    "Each `Initial GIMP distribution` extent is a whole number (at least 1: the box is not "
+    "empty) of GIMP spacings `dx refined` / `GIMPs per element` "
+    f"(relative tolerance {GEOMETRY_RTOL:g}).",
+    "`Material` `number of layers` equals the number of entries in `layers`; only one layer "
+    "is supported so far.",
+    "The `Rigid body` `geometry` file exists, is read by trimesh as an STL file, holds "
+    "triangles with finite coordinates and is a closed (watertight) surface enclosing a "
+    "volume.",
+    "The `Output Data` `output directory` is a folder or can be made: neither it nor a "
+    "folder above it is an existing file. Loading the input never creates it.",
+    "File and folder names contain no NUL character, and a leading `~user` names a user "
+    "that exists.",
+    "The run fits in memory: the estimate of `mpmx.resources.estimate_memory` (see below) "
+    "is at most the memory available (`MemAvailable` in `/proc/meminfo`). This check comes "
+    "last, once every other check has passed.",
 )
 
 
@@ -316,7 +338,34 @@ def schema_markdown() -> str:
     for name, key in SCHEMA.items():
         lines += _table(name, key)
     lines += ["## Checks across keys", ""] + [f"- {c}" for c in CROSS_CHECKS] + [""]
+    lines += _memory_md()
     return "\n".join(lines)
+
+
+def _memory_md() -> list[str]:
+    """The memory model of :mod:`mpmx.resources`, with its constants."""
+    from mpmx import resources as r
+
+    return [
+        "## Memory estimate",
+        "",
+        "Before any work, the run's memory is estimated from the input alone (nothing is",
+        "allocated) and compared with `MemAvailable` in `/proc/meminfo`; a run that does not",
+        "fit is refused with exit status 2 and both numbers in the message. In bytes:",
+        "",
+        "- GIMPs: `N` = the product over x, y, z of `extent / (dx refined / GIMPs per element)`;"
+        f" state arrays {r.GIMP_STATE_BYTES} bytes per GIMP.",
+        f"- assembly: element matrices in chunks of min(`N`, {r.CHUNK_GIMPS}) GIMPs of "
+        f"{r.STENCIL_DOFS} x {r.STENCIL_DOFS} doubles.",
+        "- matrix: `n_dofs` = 3 (nx + 1)(ny + 1)(nz + 1) for nx x ny x nz cells; "
+        f"nnz = `n_dofs` x {r.NNZ_PER_DOF} (3 components x 125 nodes of a GIMP's stencil), at "
+        f"most `n_dofs`^2; {r.BYTES_PER_NONZERO} bytes per entry (a double and an index).",
+        f"- the sum times {r.MARGIN:g}.",
+        "",
+        "Not counted: the fill-in of a direct (LU) factorisation and the fixed cost of the",
+        "Python process with dolfinx and PETSc (a few hundred MB).",
+        "",
+    ]
 
 
 if __name__ == "__main__":

@@ -1,0 +1,139 @@
+"""How much memory a run needs, estimated from the input alone, and the check against the machine.
+
+The estimate is computed from counts (Python integers and floats), never by allocating
+anything, so a problem far too large for the machine is refused at once.
+
+The model, in bytes (:func:`estimate`):
+
+- **GIMPs**: ``N`` = the product over x, y, z of the GIMP counts
+  ``round(extent / spacing)``, spacing = ``dx refined`` / ``GIMPs per element``; each GIMP
+  carries about :data:`GIMP_STATE_BYTES` of state arrays (positions, half-widths, volumes,
+  F, b_e, sigma, trial copies, the pieces of its domain and their basis values).
+- **assembly**: element matrices are built in chunks of ``min(N, CHUNK_GIMPS)`` GIMPs, each an
+  :data:`STENCIL_DOFS` x :data:`STENCIL_DOFS` block of doubles (27 nodes x 3 components).
+- **matrix**: ``n_dofs`` = 3 x the node count ``(nx + 1)(ny + 1)(nz + 1)`` of the background
+  mesh; ``nnz`` = ``n_dofs`` x :data:`NNZ_PER_DOF` (3 components x 125 nodes of the
+  5 x 5 x 5 GIMP stencil), at most ``n_dofs``\\ :sup:`2`; each entry a double and an index
+  (:data:`BYTES_PER_NONZERO`).
+- the sum times :data:`MARGIN`.
+
+Not modelled: the fill-in of a direct (LU) factorisation and the fixed cost of the Python
+process with dolfinx and PETSc loaded (a few hundred MB).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mpmx.errors import InputError
+
+#: bytes of state per GIMP
+GIMP_STATE_BYTES = 1024
+#: GIMPs per chunk of element matrices (as in mpmx.assembly)
+CHUNK_GIMPS = 2048
+#: dofs of a GIMP's stencil: 27 nodes x 3 components
+STENCIL_DOFS = 81
+#: matrix entries per dof row: 3 components x 125 nodes (5 x 5 x 5)
+NNZ_PER_DOF = 3 * 125
+#: one matrix entry: a double (8) and an int64 index (8)
+BYTES_PER_NONZERO = 8 + 8
+#: safety factor on the sum
+MARGIN = 1.5
+#: where the available memory is read
+MEMINFO = Path("/proc/meminfo")
+
+GB = 1e9
+
+
+@dataclass(frozen=True)
+class MemoryEstimate:
+    """The counts and the bytes of :func:`estimate` (byte counts are floats: they may be huge)."""
+
+    cells: int
+    n_dofs: int
+    n_gimps: int
+    state_bytes: float
+    assembly_bytes: float
+    matrix_bytes: float
+
+    @property
+    def total_bytes(self) -> float:
+        return MARGIN * (self.state_bytes + self.assembly_bytes + self.matrix_bytes)
+
+
+def _count(length: float, step: float) -> int:
+    """How many steps of ``step`` make ``length`` (at least 1); the loader checked wholeness."""
+    ratio = length / step
+    return max(int(round(ratio)), 1) if math.isfinite(ratio) else 1
+
+
+def estimate(config: dict[str, Any]) -> MemoryEstimate:
+    """The memory model for a validated config (see the module's docstring)."""
+    mesh = config["Mesh"]
+    dist = config["Initial GIMP distribution"]
+    dx = float(mesh["dx refined"])
+    spacing = dx / int(dist["GIMPs per element"])
+    cells_per_axis = [_count(mesh[f"domain size {a}"], dx) for a in "xyz"]
+    gimps_per_axis = [_count(dist[f"Initial GIMP distribution {a}"], spacing) for a in "xyz"]
+    cells = math.prod(cells_per_axis)
+    n_dofs = 3 * math.prod(n + 1 for n in cells_per_axis)
+    n_gimps = math.prod(gimps_per_axis)
+    nnz = min(n_dofs * NNZ_PER_DOF, n_dofs * n_dofs)
+    return MemoryEstimate(
+        cells=cells, n_dofs=n_dofs, n_gimps=n_gimps,
+        state_bytes=float(n_gimps) * GIMP_STATE_BYTES,
+        assembly_bytes=float(min(n_gimps, CHUNK_GIMPS)) * STENCIL_DOFS * STENCIL_DOFS * 8,
+        matrix_bytes=float(nnz) * BYTES_PER_NONZERO,
+    )
+
+
+def estimate_memory(config: dict[str, Any]) -> int:
+    """Bytes a run of ``config`` (from :func:`mpmx.config.load_config`) needs, about."""
+    total = estimate(config).total_bytes
+    return int(total) if math.isfinite(total) else 2**63
+
+
+def available_memory() -> int | None:
+    """``MemAvailable`` of ``/proc/meminfo`` in bytes, or None where it cannot be read."""
+    try:
+        text = MEMINFO.read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        name, _, value = line.partition(":")
+        if name == "MemAvailable":
+            fields = value.split()
+            try:
+                return int(fields[0]) * 1024  # the value is in kB (KiB)
+            except (IndexError, ValueError):
+                return None
+    return None
+
+
+def check_memory(config: dict[str, Any], available: int | None = None) -> None:
+    """Raise :class:`~mpmx.errors.InputError` when the run needs more memory than is available.
+
+    ``available`` (bytes) defaults to :func:`available_memory`; when that cannot be read,
+    nothing is checked.
+    """
+    if available is None:
+        available = available_memory()
+    if available is None:
+        return
+    est = estimate(config)
+    need = est.total_bytes
+    if need > available:
+        raise InputError(
+            f"Mesh, Initial GIMP distribution: the run ({_g(est.cells)} cells, "
+            f"{_g(est.n_dofs)} dofs, {_g(est.n_gimps)} GIMPs) needs about {_g(need / GB)} GB, "
+            f"this machine has {_g(available / GB)} GB available (MemAvailable in /proc/meminfo)")
+
+
+def _g(x: float) -> str:
+    """Three significant digits, for counts and sizes however large."""
+    try:
+        return f"{x:.3g}"
+    except OverflowError:  # an int beyond float
+        return f"1e{int(math.log10(x))}"
