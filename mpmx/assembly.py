@@ -27,6 +27,7 @@ from mpmx.gimp import GimpBasis, StencilGroup, stencil_offsets
 from mpmx.grid import StructuredGrid
 from mpmx.materials.hencky import hencky_update
 from mpmx.points import GimpState
+from mpmx.tensor import det_inv3
 from mpmx.timing import Timer
 
 #: GIMPs per chunk of element matrices and material tangents (bounds the working memory).
@@ -163,13 +164,12 @@ class StepSystem:
                                            minlength=self.nnzb * 9)
 
     def _slots(self, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-        """(n, s, 3, s, 3) positions in the BAIJ value array of the stencil blocks."""
+        """(n, s, s, 9) positions in the BAIJ value array of the stencil blocks [u, w, (i, k)]."""
         m = self.grid.n + 1
         lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
         codes = offset_code(offsets[None, :, :] - offsets[:, None, :])  # (s, s)
         pos = self.posmap[((anchor_node[:, None] + lin[None, :]) * CODES)[:, :, None] + codes[None]]
-        comp = (3 * np.arange(3)[:, None] + np.arange(3)[None, :])  # (3, 3): i, k
-        return pos[:, :, None, :, None] * 9 + comp[None, None, :, None, :]
+        return pos[..., None] * 9 + np.arange(9)
 
     def matrix(self, data: np.ndarray):
         """The PETSc BAIJ matrix (3x3 blocks) with values ``data`` (nnzb * 9,)."""
@@ -223,28 +223,36 @@ class StepSystem:
             trial.dF[idx], trial.F[idx], trial.J[idx] = dF, F, J
             trial.be[idx], trial.tau[idx], trial.sigma[idx] = be, tau, sigma
         with timer("assembly"):
-            v = self.state.v[idx] * np.linalg.det(dF)  # current volumes
-            gradx = gradS @ np.linalg.inv(dF)  # (m, s, 3): row vector grad S . dF^-1
+            det_dF, dF_inv = det_inv3(dF)
+            v = self.state.v[idx] * det_dF  # current volumes
+            gradx = gradS @ dF_inv  # (m, s, 3): row vector grad S . dF^-1
             f_int += np.bincount(d.ravel(), minlength=self.num_dofs,
-                                 weights=np.einsum("p,pij,psj->psi", v, sigma, gradx).ravel())
+                                 weights=(gradx @ (v[:, None, None] * sigma).transpose(0, 2, 1)).ravel())
             if data is None:
                 return
             m, s, _ = gradx.shape
-            a = A / J[:, None, None, None, None]
-            a -= np.einsum("pil,jk->pijkl", sigma, np.eye(3))
-            a *= v[:, None, None, None, None]
-            tmp = np.einsum("psj,pijkl->psikl", gradx, a).reshape(m, s * 9, 3)
-            Ke = (tmp @ gradx.transpose(0, 2, 1)).reshape(m, s, 3, 3, s)  # [p, s, i, k, t]
-            slots = self._slots(self._anchor_node(g.anchor[sl]), g.offsets)  # [p, s, i, t, k]
-            data += np.bincount(slots.ravel(), weights=Ke.transpose(0, 1, 2, 4, 3).ravel(),
-                                minlength=data.size)
+            # spatial tangent times volume, a_ijkl = v (A_ijkl / J - sigma_il delta_jk)
+            a = A * (v / J)[:, None, None, None, None]
+            for j in range(3):
+                a[:, :, j, j, :] -= v[:, None, None] * sigma
+            # Ke[p, s, t, (i, k)] = sum_jl gradx[p, s, j] a[p, i, j, k, l] gradx[p, t, l]
+            a_jlik = a.transpose(0, 2, 4, 1, 3).reshape(m, 3, 27)
+            T = (gradx @ a_jlik).reshape(m, s, 3, 9)  # [p, s, l, (i, k)]
+            Ke = (gradx[:, None] @ T).reshape(m, -1)  # [p, (s, t, i, k)]
+            # sum the matrices of GIMPs sharing a stencil (sorted by anchor), then scatter
+            anchor = self._anchor_node(g.anchor[sl])
+            starts = np.flatnonzero(np.r_[True, anchor[1:] != anchor[:-1]])
+            Ke = np.add.reduceat(Ke, starts, axis=0)
+            slots = self._slots(anchor[starts], g.offsets)
+            data += np.bincount(slots.ravel(), weights=Ke.ravel(), minlength=data.size)
 
     def _contact_blocks(self, contact: ContactState) -> np.ndarray:
-        """(nc, 8, 3, 8, 3) corner stiffness eps_N N_a N_b n n^T, zero for corners not in contact."""
+        """(nc, 8, 8, 9) corner stiffness eps_N N_a N_b n n^T [a, b, (i, k)], zero for corners
+        not in contact."""
         k = np.where(contact.active, self.corners.eps_N, 0.0)
-        nn = np.einsum("c,ci,ck->cik", k, contact.normal, contact.normal)
+        nn = (k[:, None, None] * contact.normal[:, :, None] * contact.normal[:, None, :]).reshape(-1, 1, 1, 9)
         N = self.corners.N
-        return np.einsum("ca,cb,cik->caibk", N, N, nn)
+        return N[:, :, None, None] * N[:, None, :, None] * nn
 
     def _contact_data(self, contact: ContactState) -> np.ndarray:
         slots = self._slots(self._anchor_node(self.corner_anchor), stencil_offsets((1, 1, 1)))

@@ -161,6 +161,9 @@ def gimp_basis(grid: StructuredGrid, pieces: Pieces, v: np.ndarray) -> GimpBasis
     groups = []
     for g, (mx, my, mz) in enumerate(shapes):
         sel = np.flatnonzero(which.ravel() == g)
+        # sorted by first cell, so that GIMPs sharing a stencil are contiguous (the assembly sums
+        # their element matrices before scattering them)
+        sel = sel[np.argsort(grid.cell_id(pieces.first_cell[sel]), kind="stable")]
         sx, sy, sz = mx + 1, my + 1, mz + 1
         S = np.zeros((sel.size, sz, sy, sx))
         gradS = np.zeros((sel.size, sz, sy, sx, 3))

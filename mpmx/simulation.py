@@ -130,6 +130,7 @@ class RunResult:
     files: dict = field(default_factory=dict)
     state: GimpState | None = None
     wall_time: float = 0.0
+    timings: dict = field(default_factory=dict)  # seconds per phase (locate, material, solve, ...)
 
     @property
     def summary(self) -> dict:
@@ -165,7 +166,7 @@ def contact_search(model: Model, t_end: float, dt: float):
     body = model.body
     body.move_to(t_end)
     step_move = float(np.linalg.norm(body.total_displacement)) * dt
-    margin = model.grid.h + 2.0 * step_move
+    margin = 0.25 * model.grid.h + 2.0 * step_move  # corners further away cannot touch this step
     return broad_phase(model.grid, model.state.x, model.state.l, model.eps_N, body, margin)
 
 
@@ -318,5 +319,6 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
     writer.finish(result)
     result.files = writer.files
     result.wall_time = time.perf_counter() - wall0
+    result.timings = dict(model.timer.totals, setup=model.background.setup_time)
     log.complete(result.wall_time)
     return result

@@ -98,6 +98,6 @@ def test_ghost_penalty_vanishes_on_linear_fields_only(tmp_path):
     assert energy > 0
     # coefficient ghost_value * h / 3: the energy scales linearly with the ghost value
     assert quad @ (bg.ghost_matrix(active, partial, 2e6) @ quad) / energy == pytest.approx(2, rel=1e-12)
-    # only faces of the cut cell with its 5 active neighbours (the top face is on the boundary)
-    none = bg.ghost_matrix(active, np.zeros_like(partial), 1e6)
-    assert np.abs(none.data).max(initial=0.0) == 0.0
+    # only the faces of the cut cell with its 5 neighbours (its top face is on the boundary)
+    assert len(bg.ghost_faces(active, partial)) == 5
+    assert bg.ghost_matrix(active, np.zeros_like(partial), 1e6) is None

@@ -62,15 +62,19 @@ class Background:
         self.cell_local = np.full(grid.num_cells, -1, dtype=np.int64)
         self.cell_local[grid.cell_id(cell_ijk)] = np.arange(self.num_cells_local)
 
-        # ghost penalty: one compiled form, the face selection carried by DG0 indicators
-        self.DG0 = dolfinx.fem.FunctionSpace(self.mesh, ("DG", 0))
-        self._active = dolfinx.fem.Function(self.DG0)
-        self._partial = dolfinx.fem.Function(self.DG0)
+        # interior facets and their two cells (structured ids), for the ghost-penalty faces
+        self.mesh.topology.create_connectivity(tdim - 1, tdim)
+        f2c = self.mesh.topology.connectivity(tdim - 1, tdim)
+        fmap = self.mesh.topology.index_map(tdim - 1)
+        n_facets = fmap.size_local + fmap.num_ghosts
+        counts = np.diff(f2c.offsets)[:n_facets]
+        self.interior_facets = np.flatnonzero(counts == 2).astype(np.int32)
+        cell_struct = np.empty(self.num_cells_local, dtype=np.int64)
+        cell_struct[self.cell_local[self.cell_local >= 0]] = np.flatnonzero(self.cell_local >= 0)
+        pairs = f2c.array[f2c.offsets[self.interior_facets][:, None] + np.arange(2)]
+        self.facet_cells = cell_struct[pairs]  # (n_interior, 2) structured cell ids
         self._ghost_value = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
-        h = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(grid.h))
-        self._ghost_form = dolfinx.fem.form(
-            ghost_penalty_form(self.V, self._active, self._partial, self._ghost_value, h))
-        self._ghost_matrix = dolfinx.fem.petsc.create_matrix(self._ghost_form)
+        self._h = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(grid.h))
         self.setup_time = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ dofs
@@ -93,19 +97,28 @@ class Background:
         return self.bs * np.arange(self.num_blocks, dtype=np.int64) + component
 
     # ------------------------------------------------------------------ ghost penalty
-    def ghost_matrix(self, active: np.ndarray, partial: np.ndarray, ghost_value: float) -> sp.csr_matrix:
+    def ghost_faces(self, active: np.ndarray, partial: np.ndarray) -> np.ndarray:
+        """Local interior facets between two ``active`` cells of which one is ``partial``."""
+        c0, c1 = self.facet_cells[:, 0], self.facet_cells[:, 1]
+        on = active[c0] & active[c1] & (partial[c0] | partial[c1])
+        return self.interior_facets[on]
+
+    def ghost_matrix(self, active: np.ndarray, partial: np.ndarray, ghost_value: float):
         """Assemble the ghost penalty K_G [N/m] for structured-cell indicators ``active`` and
-        ``partial`` (num_cells,) bool, as a scipy CSR matrix in dolfinx dof numbering."""
-        cells = np.flatnonzero(self.cell_local >= 0)
-        dg_dofs = self.DG0.dofmap.list.array[self.cell_local[cells]]
-        self._active.x.array[dg_dofs] = active[cells].astype(float)
-        self._partial.x.array[dg_dofs] = partial[cells].astype(float)
+        ``partial`` (num_cells,) bool, as scipy CSR in dolfinx dof numbering; None if no face
+        needs it. The form is built on the faces of this step only (JIT-cached after the first)."""
+        faces = self.ghost_faces(active, partial)
+        if faces.size == 0:
+            return None
+        tags = dolfinx.mesh.meshtags(self.mesh, self.mesh.topology.dim - 1, faces,
+                                     np.ones(faces.size, dtype=np.int32))
+        dS = ufl.Measure("dS", domain=self.mesh, subdomain_data=tags, subdomain_id=1)
         self._ghost_value.value = ghost_value
-        A = self._ghost_matrix
-        A.zeroEntries()
-        dolfinx.fem.petsc.assemble_matrix(A, self._ghost_form)
+        form = dolfinx.fem.form(ghost_penalty_form(self.V, self._ghost_value, self._h, dS))
+        A = dolfinx.fem.petsc.assemble_matrix(form)
         A.assemble()
         indptr, indices, data = A.getValuesCSR()
+        A.destroy()
         return sp.csr_matrix((data, indices, indptr), shape=(self.num_dofs, self.num_dofs))
 
     # ------------------------------------------------------------------ output helpers

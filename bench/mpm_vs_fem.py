@@ -1,0 +1,193 @@
+"""One Newton iteration of mpmx against the same FEM work done by dolfinx, on the same mesh.
+
+For cube meshes of n^3 cells (2x2x2 GIMPs per cell, the body filling the mesh, a rigid plate
+pressed into the top face so contact is active) time one mpmx Newton iteration split into phases:
+
+  locate    split GIMP domains into pieces, GIMP basis, active cells
+  pattern   matrix pattern of the step (GIMP stencils, contact corners, ghost faces)
+  material  deformation gradient, Hencky stress and consistent tangent
+  assembly  internal force, element matrices, scatter into the PETSc BAIJ matrix
+  contact   broad phase (step) + narrow phase (iteration), corner forces and stiffness
+  ghost     ghost-penalty matrix by dolfinx (step) and its product (iteration)
+  bcs       Dirichlet dofs of the step
+  solve     PETSc KSP (same KSP/PC for both codes)
+  update    end-of-increment GIMP update
+
+and, in the same run on the same mesh, dolfinx assembling the Jacobian and residual of a
+compiled compressible neo-Hookean UFL form with 8 Gauss points per cell, applying the same
+roller conditions and solving with the same KSP/PC. Prints a table, the fitted exponent of
+time against GIMP count, and the peak numpy memory per GIMP of an iteration (tracemalloc:
+numpy's allocations, i.e. beyond the mesh and the PETSc matrix, which live in C).
+
+Run: .venv/bin/python bench/mpm_vs_fem.py [--sizes 8 16 24 32] [--solver mumps]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+MPM_PHASES = ["locate", "pattern", "material", "assembly", "contact", "ghost", "bcs", "solve", "update"]
+
+
+def problem(folder: Path, n: int, solver: str) -> Path:
+    """A unit cube of n^3 cells filled with GIMPs, rollers on the sides and base, a plate on top."""
+    import trimesh
+
+    plate = trimesh.creation.box(extents=(3.0, 3.0, 0.5))
+    plate.apply_translation((0.5, 0.5, 1.25))
+    plate.export(folder / "plate.stl")
+    data = {
+        "Mesh": {"domain size x": 1.0, "domain size y": 1.0, "domain size z": 1.0, "dx refined": 1.0 / n},
+        "Initial GIMP distribution": {"Initial GIMP distribution x": 1.0, "Initial GIMP distribution y": 1.0,
+                                      "Initial GIMP distribution z": 1.0},
+        "Boundary conditions": {p: "roller" for p in ("neg x-plane", "pos x-plane", "neg y-plane",
+                                                      "pos y-plane", "neg z-plane")},
+        "Material": {"number of layers": 1, "layers": [{"type": "Elastic",
+                     "assigned material properties": {"E": 1.0e6, "nu": 0.3}}]},
+        "Rigid body": {"geometry": "plate.stl", "prescribed displacement z": -0.01, "normal penalty factor": 1000},
+        "Solver": {"solve type": "static", "load type": "rigid body displacement", "number of increments": 1,
+                   "linear solver": solver},
+        "Output Data": {"vtu data": "no", "vtk data": "no"},
+    }
+    path = folder / f"cube{n}.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def mpm_iteration(path: Path, solver_kind: str, memory: bool = False) -> dict:
+    """Time one Newton iteration of mpmx (step set-up included) on the problem in ``path``."""
+    from mpmx.config import load_config
+    from mpmx.fem import LinearSolver
+    from mpmx.log import RunLog
+    from mpmx.simulation import build_model, setup_step, update_points
+
+    model = build_model(load_config(path), MPI.COMM_WORLD)
+    solver = LinearSolver(MPI.COMM_WORLD, solver_kind)
+    log = RunLog(quiet=True)
+    timer = model.timer
+    timer.reset()
+    if memory:
+        tracemalloc.start()
+    t0 = time.perf_counter()
+    setup = setup_step(model, 1.0, 1.0, log)
+    system = setup.system
+    du = np.zeros(system.num_dofs)
+    r, _, _, K, trial, contact = system.evaluate(du)
+    with timer("solve"):
+        du = solver.solve(K, -r, setup.fixed)
+    K.destroy()
+    with timer("update"):
+        update_points(model, system, du, trial)
+    total = time.perf_counter() - t0
+    out = {p: timer.totals.get(p, 0.0) for p in MPM_PHASES}
+    out.update(total=total, gimps=model.state.size, dofs=system.num_dofs,
+               active_corners=int(contact.active.sum()))
+    if memory:
+        out["peak_bytes"] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+    return out
+
+
+def fem_iteration(n: int, solver_kind: str) -> dict:
+    """dolfinx: Jacobian and residual of a compiled neo-Hookean form (8 Gauss points per cell),
+    the same rollers, the same KSP/PC."""
+    import dolfinx
+    import dolfinx.fem.petsc
+    import ufl
+    from petsc4py import PETSc
+
+    from mpmx.fem import LinearSolver
+
+    comm = MPI.COMM_WORLD
+    msh = dolfinx.mesh.create_box(comm, [np.zeros(3), np.ones(3)], [n, n, n], dolfinx.mesh.CellType.hexahedron)
+    V = dolfinx.fem.VectorFunctionSpace(msh, ("Lagrange", 1))
+    u, w = dolfinx.fem.Function(V), ufl.TestFunction(V)
+    u.interpolate(lambda x: np.stack([0 * x[0], 0 * x[1], -0.01 * x[2]]))
+    E, nu = 1.0e6, 0.3
+    mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+    F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
+    J = ufl.det(F)
+    psi = mu / 2 * (ufl.tr(F.T * F) - 3) - mu * ufl.ln(J) + lam / 2 * ufl.ln(J) ** 2
+    dx = ufl.Measure("dx", metadata={"quadrature_degree": 2})  # 2x2x2 Gauss points on hexes
+    residual = ufl.inner(ufl.diff(psi, F), ufl.grad(w)) * dx
+    jacobian = ufl.derivative(residual, u, ufl.TrialFunction(V))
+    t_jit = time.perf_counter()
+    a, L = dolfinx.fem.form(jacobian), dolfinx.fem.form(residual)
+    t_jit = time.perf_counter() - t_jit
+    bcs = []
+    for axis, coord in ((0, 0.0), (0, 1.0), (1, 0.0), (1, 1.0), (2, 0.0)):
+        facets = dolfinx.mesh.locate_entities_boundary(msh, 2, lambda x, a=axis, c=coord: np.isclose(x[a], c))
+        dofs = dolfinx.fem.locate_dofs_topological(V.sub(axis), 2, facets)
+        bcs.append(dolfinx.fem.dirichletbc(PETSc.ScalarType(0), dofs, V.sub(axis)))
+    A = dolfinx.fem.petsc.create_matrix(a)
+    b = dolfinx.fem.petsc.create_vector(L)
+    solver = LinearSolver(comm, solver_kind)
+    x = A.createVecRight()
+    t0 = time.perf_counter()
+    A.zeroEntries()
+    dolfinx.fem.petsc.assemble_matrix(A, a, bcs=bcs)
+    A.assemble()
+    with b.localForm() as loc:
+        loc.set(0.0)
+    dolfinx.fem.petsc.assemble_vector(b, L)
+    dolfinx.fem.petsc.apply_lifting(b, [a], [bcs])
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    dolfinx.fem.petsc.set_bc(b, bcs)
+    t_asm = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    solver.ksp.setOperators(A)
+    solver.ksp.solve(b, x)
+    t_solve = time.perf_counter() - t1
+    return {"assembly": t_asm, "solve": t_solve, "total": t_asm + t_solve, "jit": t_jit}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[8, 16, 24, 32])
+    ap.add_argument("--solver", default="mumps")
+    args = ap.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        mpm_iteration(problem(folder, 4, args.solver), args.solver)  # warm the JIT caches
+        fem_iteration(4, args.solver)
+        for n in args.sizes:
+            path = problem(folder, n, args.solver)
+            mpm = mpm_iteration(path, args.solver)
+            mem = mpm_iteration(path, args.solver, memory=True)["peak_bytes"]
+            fem = fem_iteration(n, args.solver)
+            rows.append((n, mpm, fem, mem))
+            print(f"  done {n}^3", file=sys.stderr, flush=True)
+
+    head = ["cells", "GIMPs", "dofs"] + MPM_PHASES + ["mpm", "mpm-solve", "fem", "fem-solve",
+                                                      "ratio", "ratio-solve", "B/GIMP"]
+    print(" ".join(f"{h:>9s}" for h in head))
+    for n, mpm, fem, mem in rows:
+        mpm_ns = mpm["total"] - mpm["solve"]
+        fem_ns = fem["total"] - fem["solve"]
+        vals = [n**3, mpm["gimps"], mpm["dofs"]] + [mpm[p] for p in MPM_PHASES] + [
+            mpm["total"], mpm_ns, fem["total"], fem_ns, mpm["total"] / fem["total"], mpm_ns / fem_ns,
+            mem / mpm["gimps"]]
+        print(" ".join(f"{v:9d}" if isinstance(v, (int, np.integer)) else f"{v:9.3f}" for v in vals))
+    if len(rows) >= 2:
+        g = np.array([r[1]["gimps"] for r in rows], dtype=float)
+        t = np.array([r[1]["total"] - r[1]["solve"] for r in rows])
+        slope = np.polyfit(np.log(g), np.log(t), 1)[0]
+        print(f"fitted exponent of mpmx time (solve excluded) against GIMP count: {slope:.2f}")
+    print("times in s per Newton iteration (step set-up included for mpmx); 'ratio' = mpmx / FEM "
+          "with the solve, 'ratio-solve' without; B/GIMP = peak numpy memory of the iteration per GIMP")
+
+
+if __name__ == "__main__":
+    main()
