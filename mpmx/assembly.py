@@ -217,7 +217,7 @@ class StepSystem:
         with timer("material"):
             gradS = g.gradS[sl]
             d = dofs[sl]  # (m, s, 3)
-            dF = np.eye(3) + np.einsum("psi,psj->pij", du[d], gradS)
+            dF = np.eye(3) + du[d].transpose(0, 2, 1) @ gradS  # I + sum_s du_s (x) grad S_s
             F, J, be, tau, sigma, A = material_update(self.state, self.materials, dF, idx,
                                                       tangent=data is not None)
             trial.dF[idx], trial.F[idx], trial.J[idx] = dF, F, J

@@ -68,7 +68,7 @@ def isotropic_tangent(lam_b: np.ndarray, Q: np.ndarray, tau_p: np.ndarray,
             M[:, p, q, a, b] = 0.5 * G
             M[:, p, q, b, a] = 0.5 * G
     # rotate the four indices to the global frame: C_ijkl = Q_ia Q_jb M_abcd Q_kc Q_ld
-    R = np.einsum("nia,njb->nijab", Q, Q).reshape(n, 9, 9)
+    R = (Q[:, :, None, :, None] * Q[:, None, :, None, :]).reshape(n, 9, 9)  # R_(ij)(ab) = Q_ia Q_jb
     C = R @ M.reshape(n, 9, 9) @ R.transpose(0, 2, 1)
     return C.reshape(n, 3, 3, 3, 3)
 
@@ -89,12 +89,12 @@ def hencky_update(model: Hencky, dF: np.ndarray, be_n: np.ndarray, J: np.ndarray
     eps_p = 0.5 * np.log(lam_b)
     Dp = model.principal_stiffness()
     tau_p = eps_p @ Dp.T
-    tau = np.einsum("nia,na,nja->nij", Q, tau_p, Q)
+    tau = (Q * tau_p[:, None, :]) @ Q.transpose(0, 2, 1)
     sigma = tau / J[:, None, None]
     if not tangent:
         return be, tau, sigma, None
     dtau_dlam = Dp[None, :, :] * (0.5 / lam_b)[:, None, :]
     C = isotropic_tangent(lam_b, Q, tau_p, dtau_dlam)
     # A_ijkl = C_ijmn B_mnkl = 2 C_ijkn b_nl  (C symmetric in its last pair)
-    A = 2.0 * np.einsum("nijkm,nml->nijkl", C, be)
+    A = 2.0 * (C.reshape(-1, 27, 3) @ be).reshape(-1, 3, 3, 3, 3)
     return be, tau, sigma, A
