@@ -192,19 +192,27 @@ def test_traction_gives_its_own_cauchy_stress(tutorial_config):
     assert np.all(r.reaction == 0.0)
 
 
-def test_gravity_column_small_strain(tutorial_config):
-    """Self-weight of a 0.8 m column on rollers (rho g L / E = 1.6e-3): sigma_zz = -rho g (L - z).
-    Linear elements reproduce the nodal displacements of this 1D problem and a cell-wise constant
-    strain equal to the exact one at the cell centre: the Gauss points of the bottom (top) cell
-    give the minimum (maximum) -rho g (L - h/2) (-rho g h/2), the mean is -rho g L / 2."""
+def test_gravity_column(tutorial_config):
+    """Self-weight of a 0.8 m Hencky column on rollers, nu = 0, 4 cells in z (a 1D problem).
+
+    The column is statically determinate: with the consistent nodal loads every cell carries the
+    nominal stress P_zz = -rho g (L - Z_c) of its centre (dead load, reference configuration), so
+    at its Gauss points s = F_zz solves E ln s = P s, sigma_zz = P_zz (the area does not change),
+    and the top moves by sum h (s - 1). Small strain: within rho g L / E of rho g (L - z)."""
     c = no_rigid_body(tutorial_config)
     rho, g, L, h = 2000.0, 10.0, 0.8, 0.2
     c["Material"]["layers"][0]["assigned material properties"]["density"] = rho
     r = solve_reference(c, n_cells=(1, 1, 4), increments=1, gravity=(0.0, 0.0, -g))
-    strain = rho * g * L / E  # finite-strain effects are of this relative size
+    P = -rho * g * (L - (np.arange(4) + 0.5) * h)
+    s = np.ones(4)
+    for _ in range(50):  # Newton on E ln s - P s = 0
+        s -= (E * np.log(s) - P * s) / (E / s - P)
+    assert r.sigma_zz_min[-1] == pytest.approx(P.min(), rel=1e-9)
+    assert r.sigma_zz_max[-1] == pytest.approx(P.max(), rel=1e-9)
+    assert r.sigma_zz_mean[-1] == pytest.approx(np.sum(P * s) / np.sum(s), rel=1e-9)  # current volume
+    assert r.top_centre_displacement[-1, 2] == pytest.approx(h * np.sum(s - 1), rel=1e-9)
+    strain = rho * g * L / E  # 1.6e-2
     assert r.sigma_zz_mean[-1] == pytest.approx(-rho * g * L / 2, rel=strain)
-    assert r.sigma_zz_min[-1] == pytest.approx(-rho * g * (L - h / 2), rel=strain)
-    assert r.sigma_zz_max[-1] == pytest.approx(-rho * g * h / 2, rel=strain)
     assert r.top_centre_displacement[-1, 2] == pytest.approx(-rho * g * L**2 / (2 * E), rel=strain)
 
 
@@ -215,3 +223,17 @@ def test_roller_off_the_body_is_skipped_with_a_note(tutorial_config):
     r = solve_reference(c, increments=1)
     assert any("pos z-plane roller skipped" in n for n in r.notes)
     assert r.sigma_zz_mean[-1] == pytest.approx(E * np.log(0.75) / 0.75, rel=1e-9)
+
+
+def test_rigid_body_without_a_flat_face_is_refused(tutorial_config, tmp_path):
+    import trimesh
+
+    from mpmx.errors import InputError
+
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    ball.apply_translation((0.4, 0.4, 1.2))
+    ball.export(tmp_path / "ball.stl")
+    c = copy.deepcopy(tutorial_config)
+    c["Rigid body"]["geometry"] = str(tmp_path / "ball.stl")
+    with pytest.raises(InputError, match="flat face"):
+        solve_reference(c, increments=1)

@@ -264,7 +264,7 @@ def _make_sampler(mesh, V):
 def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_WORLD, *,
                     path: str | None = None, gravity=None, traction=None,
                     linear_solver: str = "auto") -> ReferenceResult:
-    """Solve the FEM twin of ``config`` (from :func:`mpmx.config.load_config`).
+    """Solve the FEM twin of ``config`` (from :func:`mpmx.config.load_config`, or an input path).
 
     ``n_cells``: cells per axis (three ints) or along the body's longest edge (one int, the
     others in proportion); default the body extent over ``Mesh."dx refined"``.
@@ -276,6 +276,10 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
     ``traction``: ``(plane, vector)``, e.g. ``("pos z-plane", (0, 0, -1e4))``, a nominal dead
     traction [Pa] on that face of the body. All loads are ramped with the pseudo-time.
     """
+    if not isinstance(config, dict):  # a path to an input file
+        from mpmx.config import load_config
+
+        config = load_config(config)
     notes: list[str] = []
     mesh_cfg = config["Mesh"]
     dist = config["Initial GIMP distribution"]
