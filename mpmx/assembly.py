@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from mpmx.contact.penalty import ContactCorners, ContactState, narrow_phase
 from mpmx.contact.rigid import RigidBody
@@ -90,28 +89,37 @@ def material_update(state: GimpState, materials, dF: np.ndarray, sel: np.ndarray
 
 
 class StepSystem:
-    """Everything fixed during one load step; :meth:`evaluate` gives r and K for a ``du``."""
+    """Everything fixed during one load step on one rank; :meth:`evaluate` gives this rank's
+    share of r and K for a ``du``.
+
+    Local numbering: the blocks (nodes) this rank's GIMPs, corners and ghost faces touch, plus
+    the nodes it owns, sorted by global block; dof = 3 * local block + component. In serial it
+    is the global numbering.
+    """
 
     def __init__(self, state: GimpState, materials, basis: GimpBasis, background,
-                 ghost: sp.csr_matrix | None, corners: ContactCorners | None,
-                 body: RigidBody | None, timer: Timer | None = None):
+                 ghost, corners: ContactCorners | None, body: RigidBody | None,
+                 timer: Timer | None = None):
         self.state = state
         self.materials = materials
         self.basis = basis
         self.bg = background
         self.grid: StructuredGrid = background.grid
-        self.num_dofs = background.num_dofs
-        self.num_blocks = background.num_blocks
-        self.ghost = ghost
+        self.ghost = ghost  # (global rows, global cols, values) or None
         self.corners = corners if corners is not None and corners.size else None
         self.body = body
         self.timer = timer or Timer()
-        self.group_dofs = [background.node_dofs(g.nodes) for g in basis.groups]  # (n, s, 3)
         if self.corners is not None:
-            self.corner_dofs = background.node_dofs(self.corners.nodes)  # (nc, 8, 3)
             self.corner_anchor = self.grid.cell_ijk(self.corners.cell)
         with self.timer("pattern"):
             self._build_pattern()
+        self.group_dofs = [self.local_dofs(g.nodes) for g in basis.groups]  # (n, s, 3)
+        if self.corners is not None:
+            self.corner_dofs = self.local_dofs(self.corners.nodes)  # (nc, 8, 3)
+
+    def local_dofs(self, nodes: np.ndarray) -> np.ndarray:
+        """(..., 3) local dofs of structured ``nodes`` (...)."""
+        return 3 * self.local_block[nodes][..., None] + np.arange(3)
 
     # ------------------------------------------------------------------ matrix pattern
     def _anchor_node(self, anchor_ijk: np.ndarray) -> np.ndarray:
@@ -132,24 +140,30 @@ class StepSystem:
         grid, bg = self.grid, self.bg
         n_nodes = grid.num_nodes
         mask = np.zeros(n_nodes * CODES, dtype=bool)
-        mask[np.arange(n_nodes) * CODES + CENTRE] = True  # every diagonal block (for Dirichlet rows)
+        mask[bg.owned_nodes * CODES + CENTRE] = True  # diagonal of every owned row (Dirichlet rows)
         for g in self.basis.groups:
             self._mark_blocks(mask, self._anchor_node(g.anchor), g.offsets)
         if self.corners is not None:
             self._mark_blocks(mask, self._anchor_node(self.corner_anchor), stencil_offsets((1, 1, 1)))
-        ghost_pairs = None
+        ghost_keys = None
         if self.ghost is not None:
-            g = self.ghost.tocoo()
-            keep = g.data != 0.0
-            a = bg.block_node[g.row[keep] // 3]
-            b = bg.block_node[g.col[keep] // 3]
-            d = grid.node_ijk(b) - grid.node_ijk(a)
-            ghost_pairs = (a * CODES + offset_code(d), g.row[keep] % 3, g.col[keep] % 3, g.data[keep])
-            mask[ghost_pairs[0]] = True
+            grow, gcol, _ = self.ghost
+            a, b = bg.block_node[grow // 3], bg.block_node[gcol // 3]
+            ghost_keys = a * CODES + offset_code(grid.node_ijk(b) - grid.node_ijk(a))
+            mask[ghost_keys] = True
         keys = np.flatnonzero(mask)
         a = keys // CODES
         b = grid.node_id(grid.node_ijk(a) + code_offset(keys % CODES))
-        rows, cols = bg.node_block[a], bg.node_block[b]
+        # local numbering: touched nodes sorted by global block
+        touched = np.unique(np.concatenate([a, b]))
+        order_t = np.argsort(bg.node_block[touched])
+        touched = touched[order_t]
+        self.touched_blocks = bg.node_block[touched]
+        self.local_block = np.full(n_nodes, -1, dtype=np.int64)
+        self.local_block[touched] = np.arange(touched.size)
+        self.num_blocks = touched.size
+        self.num_dofs = 3 * touched.size
+        rows, cols = self.local_block[a], self.local_block[b]
         order = np.lexsort((cols, rows))
         self.posmap = np.full(n_nodes * CODES, -1, dtype=np.int64)
         self.posmap[keys[order]] = np.arange(keys.size)
@@ -158,10 +172,12 @@ class StepSystem:
         self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.num_blocks))]
                                      ).astype(np.int32)
         self._ghost_data = None
-        if ghost_pairs is not None:
-            key, i, k, val = ghost_pairs
-            self._ghost_data = np.bincount(self.posmap[key] * 9 + 3 * i + k, weights=val,
-                                           minlength=self.nnzb * 9)
+        if ghost_keys is not None:
+            grow, gcol, val = self.ghost
+            self._ghost_data = np.bincount(self.posmap[ghost_keys] * 9 + 3 * (grow % 3) + gcol % 3,
+                                           weights=val, minlength=self.nnzb * 9)
+            self._ghost_rows = 3 * self.local_block[bg.block_node[grow // 3]] + grow % 3
+            self._ghost_cols = 3 * self.local_block[bg.block_node[gcol // 3]] + gcol % 3
 
     def _slots(self, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """(n, s, s, 9) positions in the BAIJ value array of the stencil blocks [u, w, (i, k)]."""
@@ -172,15 +188,16 @@ class StepSystem:
         return pos[..., None] * 9 + np.arange(9)
 
     def matrix(self, data: np.ndarray):
-        """The PETSc BAIJ matrix (3x3 blocks) with values ``data`` (nnzb * 9,)."""
+        """This rank's local PETSc BAIJ matrix (3x3 blocks) with values ``data`` (nnzb * 9,)."""
         from mpmx.fem import block_matrix
 
-        return block_matrix(self.indptr, self.indices, data, self.num_blocks, self.bg.comm)
+        return block_matrix(self.indptr, self.indices, data, self.num_blocks)
 
     # ------------------------------------------------------------------ residual and tangent
     def evaluate(self, du: np.ndarray, tangent: bool = True):
-        """At increment ``du`` (num_dofs,): residual, internal and contact force vectors, the
-        tangent (PETSc matrix, or None), the trial GIMP state and the contact state."""
+        """At increment ``du`` (local dofs): this rank's share of the residual, internal and
+        contact force vectors (local dofs), its local tangent (PETSc matrix, or None), the trial
+        GIMP state and the contact state. Purely local: no communication."""
         n = self.state.size
         trial = TrialState(dF=np.empty((n, 3, 3)), F=np.empty((n, 3, 3)), J=np.empty(n),
                            be=np.empty((n, 3, 3)), tau=np.empty((n, 3, 3)), sigma=np.empty((n, 3, 3)))
@@ -191,7 +208,8 @@ class StepSystem:
                 self._gimp_chunk(g, dofs, slice(lo, min(lo + CHUNK, g.size)), du, trial, f_int, data)
         with self.timer("ghost"):
             if self.ghost is not None:
-                f_int += self.ghost @ du
+                f_int += np.bincount(self._ghost_rows, weights=self.ghost[2] * du[self._ghost_cols],
+                                     minlength=self.num_dofs)
                 if tangent:
                     data += self._ghost_data
         f_ext = np.zeros(self.num_dofs)

@@ -191,12 +191,23 @@ def cell_fill_fraction(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
     return filled / grid.h**3
 
 
-def isolated_gimps(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
-    """Boolean (N,): GIMPs that share no cell with any other GIMP."""
+def _cell_gimp_pairs(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
+    """(k, 2) distinct (cell, GIMP) pairs of the pieces."""
     owner, ijk, _, _ = pieces.flat()
-    cells = grid.cell_id(ijk)
-    pairs = np.unique(np.stack([cells, owner], axis=1), axis=0)
-    gimps_per_cell = np.bincount(pairs[:, 0], minlength=grid.num_cells)
+    return np.unique(np.stack([grid.cell_id(ijk), owner], axis=1), axis=0)
+
+
+def gimps_per_cell(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
+    """(num_cells,) number of distinct GIMPs with a piece in each cell (sum it over ranks)."""
+    return np.bincount(_cell_gimp_pairs(grid, pieces)[:, 0], minlength=grid.num_cells)
+
+
+def isolated_gimps(grid: StructuredGrid, pieces: Pieces, per_cell: np.ndarray | None = None) -> np.ndarray:
+    """Boolean (N,): GIMPs that share no cell with any other GIMP. ``per_cell`` is the global
+    :func:`gimps_per_cell` (computed from ``pieces`` alone if omitted)."""
+    pairs = _cell_gimp_pairs(grid, pieces)
+    if per_cell is None:
+        per_cell = np.bincount(pairs[:, 0], minlength=grid.num_cells)
     shared = np.zeros(pieces.volume.shape[0], dtype=bool)
-    np.logical_or.at(shared, pairs[:, 1], gimps_per_cell[pairs[:, 0]] > 1)
+    np.logical_or.at(shared, pairs[:, 1], per_cell[pairs[:, 0]] > 1)
     return ~shared

@@ -56,3 +56,33 @@ def fill_block(origin, extent, h: float, per_cell: int = 2, material: int = 0) -
         F=eye, be=eye.copy(), sigma=np.zeros((n, 3, 3)),
         material=np.full(n, material, dtype=np.int64), gid=np.arange(n, dtype=np.int64),
     )
+
+
+#: (name, trailing shape) of every GimpState array, in packing order
+LAYOUT = [("x", (3,)), ("X0", (3,)), ("l", (3,)), ("l0", (3,)), ("v", ()), ("v0", ()),
+          ("F", (3, 3)), ("be", (3, 3)), ("sigma", (3, 3)), ("material", ()), ("gid", ())]
+WIDTH = sum(int(np.prod(shape)) for _, shape in LAYOUT)  # 43 float64 per GIMP
+
+
+def take(state: GimpState, idx: np.ndarray) -> GimpState:
+    """The GIMPs ``idx`` of ``state`` (copies)."""
+    return GimpState(**{f.name: getattr(state, f.name)[idx] for f in fields(state)})
+
+
+def pack(state: GimpState) -> np.ndarray:
+    """(N, 43) float64: every array of every GIMP in one row (ids are exact below 2^53)."""
+    n = state.size
+    return np.concatenate([getattr(state, name).reshape(n, -1).astype(float) for name, _ in LAYOUT],
+                          axis=1)
+
+
+def unpack(buf: np.ndarray) -> GimpState:
+    """Inverse of :func:`pack`."""
+    buf = buf.reshape(-1, WIDTH)
+    n, out, col = buf.shape[0], {}, 0
+    for name, shape in LAYOUT:
+        k = int(np.prod(shape))
+        arr = buf[:, col:col + k].reshape((n,) + shape)
+        out[name] = np.rint(arr).astype(np.int64) if name in ("material", "gid") else arr.copy()
+        col += k
+    return GimpState(**out)

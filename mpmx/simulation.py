@@ -22,11 +22,11 @@ from mpmx.assembly import StepSystem, TrialState
 from mpmx.contact.penalty import broad_phase
 from mpmx.contact.rigid import RigidBody
 from mpmx.errors import InputError, SolverError
-from mpmx.gimp import cell_fill_fraction, gimp_basis, isolated_gimps, split_gimps
+from mpmx.gimp import cell_fill_fraction, gimp_basis, gimps_per_cell, isolated_gimps, split_gimps
 from mpmx.grid import StructuredGrid
 from mpmx.log import RunLog
 from mpmx.materials.hencky import Hencky
-from mpmx.points import GimpState, fill_block
+from mpmx.points import GimpState, fill_block, pack, take, unpack
 from mpmx.timing import Timer
 
 SUMMARY_HEADER = ["pen_factor", "final_height", "avg_stress_zz", "min_rb_pos"]
@@ -45,7 +45,6 @@ class Model:
     body: RigidBody | None
     bc_dofs: np.ndarray  # Dirichlet dofs from the input (rollers, fixed components)
     penalty_factor: float
-    eps_N: np.ndarray  # (N,) penalty stiffness per GIMP corner [N/m]
     ghost_value: float  # [Pa]
     timer: Timer = field(default_factory=Timer)  # seconds per phase, for the log and bench/
 
@@ -62,15 +61,18 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     g_origin = [dist[f"Initial GIMP distribution origin {a}"] for a in "xyz"]
     g_extent = [dist[f"Initial GIMP distribution {a}"] for a in "xyz"]
     state = fill_block(g_origin, g_extent, grid.h, per_cell=dist["GIMPs per element"])
+    top = float(np.max(state.x[:, 2] + state.l[:, 2]))
 
     layers = config["Material"]["layers"]
     if len(layers) != 1:
         raise InputError("Material.layers: only one layer is supported so far")
     materials = [Hencky(E=float(lay["assigned material properties"]["E"]),
                         nu=float(lay["assigned material properties"]["nu"])) for lay in layers]
-    E_gimp = np.array([materials[m].E for m in state.material])
 
     background = Background(grid, comm)
+    # each GIMP belongs to the rank owning the cell that holds its centre
+    mine = background.cell_owner[grid.cell_id(grid.locate(state.x)[0])] == comm.rank
+    state = take(state, np.flatnonzero(mine))
     bc_dofs = boundary_dofs(config.get("Boundary conditions", {}), background)
 
     body, pf = None, 0.0
@@ -78,13 +80,12 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     if rb is not None:
         disp = [rb[f"prescribed displacement {a}"] for a in "xyz"]
         body = RigidBody.from_stl(rb["geometry"], disp)
-        body.place_on_top(float(np.max(state.x[:, 2] + state.l[:, 2])))
+        body.place_on_top(top)
         pf = rb["normal penalty factor"]
-    eps_N = float(pf) * E_gimp * state.v0 ** (2.0 / 3.0)
     ghost_value = config["Solver"]["ghost factor"] * min(m.E for m in materials)
     return Model(config=config, grid=grid, background=background, state=state,
                  materials=materials, body=body, bc_dofs=bc_dofs, penalty_factor=pf,
-                 eps_N=eps_N, ghost_value=ghost_value)
+                 ghost_value=ghost_value)
 
 
 def boundary_dofs(bcs: dict, background) -> np.ndarray:
@@ -141,39 +142,69 @@ class RunResult:
 @dataclass
 class StepSetup:
     system: StepSystem
-    fixed: np.ndarray
-    active_cells: np.ndarray
-    n_isolated: int
+    fixed: np.ndarray  # owned global dofs held at zero this step
+    active_cells: np.ndarray  # (num_cells,) bool, global
+    fill: np.ndarray  # (num_cells,) fill fraction, global
+    n_isolated: int  # global
+
+
+def collective(comm: MPI.Comm, func, *args):
+    """Run the local stage ``func(*args)`` on every rank; if it failed on any rank, raise the
+    first failure on all of them (so that no rank is left waiting in a collective)."""
+    result, message = None, None
+    try:
+        result = func(*args)
+    except (FloatingPointError, np.linalg.LinAlgError, ValueError) as exc:
+        message = str(exc) or type(exc).__name__
+    messages = comm.allgather(message)
+    failed = [(r, m) for r, m in enumerate(messages) if m is not None]
+    if failed:
+        rank, msg = failed[0]
+        raise FloatingPointError(msg if comm.size == 1 else f"{msg} (rank {rank})")
+    return result
+
+
+def eps_N(model: Model, state: GimpState) -> np.ndarray:
+    """(N,) corner penalty stiffness eps_N = p_f E_p (V_p0)^(2/3) [N/m]."""
+    E = np.array([m.E for m in model.materials])[state.material]
+    return float(model.penalty_factor) * E * state.v0 ** (2.0 / 3.0)
 
 
 def locate_points(model: Model):
-    """Stage 1: pieces, GIMP basis, active and partially filled cells at the start of the step."""
-    st, grid = model.state, model.grid
-    pieces = split_gimps(grid, st.x, st.l, st.v)
-    if pieces.clipped.any():
-        raise FloatingPointError(f"{int(pieces.clipped.sum())} GIMP domain(s) left the background mesh")
-    basis = gimp_basis(grid, pieces, st.v)
-    fill = cell_fill_fraction(grid, pieces)
+    """Stage 1: pieces and GIMP basis (local); active and partially filled cells (global)."""
+    st, grid, comm = model.state, model.grid, model.background.comm
+
+    def local():
+        pieces = split_gimps(grid, st.x, st.l, st.v)
+        if pieces.clipped.any():
+            raise FloatingPointError(f"{int(pieces.clipped.sum())} GIMP domain(s) left the background "
+                                     f"mesh (first id {int(st.gid[pieces.clipped][0])})")
+        return pieces, gimp_basis(grid, pieces, st.v)
+
+    pieces, basis = collective(comm, local)
+    fill = comm.allreduce(cell_fill_fraction(grid, pieces))
+    per_cell = comm.allreduce(gimps_per_cell(grid, pieces))
+    n_isolated = comm.allreduce(int(isolated_gimps(grid, pieces, per_cell).sum()))
     active = fill > 0.0
     partial = active & (fill < 1.0 - 1e-9)
-    return pieces, basis, active, partial, int(isolated_gimps(grid, pieces).sum())
+    return pieces, basis, active, partial, fill, n_isolated
 
 
 def contact_search(model: Model, t_end: float, dt: float):
-    """Stage 2: place the rigid body at ``t_end``; broad phase over the GIMP corners."""
+    """Stage 2: place the rigid body at ``t_end``; broad phase over this rank's GIMP corners."""
     if model.body is None:
         return None
     body = model.body
     body.move_to(t_end)
     step_move = float(np.linalg.norm(body.total_displacement)) * dt
     margin = 0.25 * model.grid.h + 2.0 * step_move  # corners further away cannot touch this step
-    return broad_phase(model.grid, model.state.x, model.state.l, model.eps_N, body, margin)
+    return broad_phase(model.grid, model.state.x, model.state.l, eps_N(model, model.state), body, margin)
 
 
 def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
     bg, timer = model.background, model.timer
     with timer("locate"):
-        pieces, basis, active, partial, n_isolated = locate_points(model)
+        pieces, basis, active, partial, fill, n_isolated = locate_points(model)
     log.isolated(n_isolated)
     with timer("contact"):
         corners = contact_search(model, t_end, dt)
@@ -181,7 +212,7 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
     ghost = None
     with timer("ghost"):
         if model.ghost_value > 0.0:
-            ghost = bg.ghost_matrix(active, partial, model.ghost_value)
+            ghost = bg.ghost_entries(active, partial, model.ghost_value)
     log.ghost(model.ghost_value)
     system = StepSystem(model.state, model.materials, basis, bg, ghost, corners, model.body,
                         timer=timer)
@@ -190,45 +221,71 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
         grid = model.grid
         supported = np.zeros(grid.num_nodes, dtype=bool)
         supported[grid.cell_nodes(grid.cell_ijk(np.flatnonzero(active))).ravel()] = True
-        unsupported = bg.node_dofs(np.flatnonzero(~supported)).ravel()
+        unsupported = bg.owned_node_dofs(np.flatnonzero(~supported))
         fixed = np.unique(np.concatenate([model.bc_dofs, unsupported]))
-    return StepSetup(system=system, fixed=fixed, active_cells=active, n_isolated=n_isolated)
+    return StepSetup(system=system, fixed=fixed, active_cells=active, fill=fill, n_isolated=n_isolated)
+
+
+@dataclass
+class NewtonResult:
+    du: object  # PETSc Vec, global nodal increment
+    du_local: np.ndarray  # at this rank's touched dofs
+    trial: TrialState
+    contact: object  # ContactState or None (this rank's corners)
+    errors: list
+    dist: object  # the step's DistributedSystem (global <-> local maps)
 
 
 def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
-           timer: Timer | None = None):
-    """Stage 3: Newton-Raphson on the free dofs. Returns du, trial state, contact, errors."""
-    system = setup.system
-    free = np.ones(system.num_dofs, dtype=bool)
-    free[setup.fixed] = False
-    du = np.zeros(system.num_dofs)
+           timer: Timer | None = None) -> NewtonResult:
+    """Stage 3: Newton-Raphson on the free dofs, error = |r_free| / max(|f_int|, |f_ext|)."""
+    from mpmx.fem import DistributedSystem
+
+    system, bg = setup.system, setup.system.bg
+    comm = bg.comm
+    dist = DistributedSystem(comm, system.touched_blocks, bg.num_blocks, bg.block_range)
+    b0 = 3 * bg.block_range[0]
+    free_owned = np.ones(dist.sizes[0], dtype=bool)
+    free_owned[setup.fixed - b0] = False
+    du = dist.vector()
     errors = []
     solve_time = None
     for it in range(max_iter + 1):
-        r, f_int, f_ext, K, trial, contact = system.evaluate(du)
-        ref = max(np.linalg.norm(f_int), np.linalg.norm(f_ext))
-        res = np.linalg.norm(r[free])
+        du_local = dist.to_local(du)
+        r, f_int, f_ext, K, trial, contact = collective(comm, system.evaluate, du_local)
+        r_g, fi_g, fe_g = dist.to_global(r), dist.to_global(f_int), dist.to_global(f_ext)
+        ref = max(fi_g.norm(), fe_g.norm())
+        res = np.sqrt(comm.allreduce(float(np.sum(r_g.array[free_owned] ** 2))))
+        fi_g.destroy(); fe_g.destroy()
         err = res / ref if ref > 0.0 else res
         if not np.isfinite(err):
             raise FloatingPointError("residual is not finite")
         errors.append(err)
         log.iteration(it, err, dt, solve_time)
         if err < tol or (ref == 0.0 and res == 0.0):
-            return du, trial, contact, errors
+            K.destroy()
+            return NewtonResult(du, du_local, trial, contact, errors, dist)
         if it == max_iter:
             break
         t0 = time.perf_counter()
-        du = du + solver.solve(K, -r, setup.fixed)
-        K.destroy()
+        with (timer or Timer())("assembly"):
+            A = dist.matrix(K)
+        r_g.scale(-1.0)
+        x = solver.solve(A, r_g, setup.fixed)
+        du.axpy(1.0, x)
+        x.destroy(); r_g.destroy()
+        if comm.size == 1:
+            A.destroy()
         solve_time = time.perf_counter() - t0
         if timer is not None:
-            timer.totals["solve"] += solve_time
+            timer.totals["solve"] += solver.last_time
             timer.counts["solve"] += 1
     raise FloatingPointError(f"no convergence in {max_iter} iterations (error {errors[-1]:.3e})")
 
 
 def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: TrialState) -> None:
-    """Stage 4: commit the converged increment to the GIMPs (the mesh is reset by not moving it)."""
+    """Stage 4: commit the converged increment (local dofs ``du``) to this rank's GIMPs; the
+    mesh is reset by not moving it."""
     st = model.state
     x = st.x.copy()
     for g, dofs in zip(system.basis.groups, system.group_dofs):
@@ -242,15 +299,49 @@ def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: Trial
     st.l = st.l0 * U_diag
 
 
+def migrate(model: Model) -> None:
+    """Send the GIMPs whose centre moved into a cell owned by another rank to that rank (all of
+    their state, one Alltoallv); each rank keeps its GIMPs sorted by global id."""
+    comm = model.background.comm
+    if comm.size == 1:
+        return
+    st, grid = model.state, model.grid
+    dest = model.background.cell_owner[grid.cell_id(grid.locate(st.x)[0])]
+    order = np.argsort(dest, kind="stable")
+    send = pack(st)[order]
+    counts = np.bincount(dest, minlength=comm.size)
+    recv_counts = np.array(comm.alltoall(counts.tolist()))
+    recv = np.empty((recv_counts.sum(), send.shape[1]))
+    comm.Alltoallv([send, counts * send.shape[1]], [recv, recv_counts * send.shape[1]])
+    new = unpack(recv)
+    model.state = take(new, np.argsort(new.gid, kind="stable"))
+
+
+def global_fill(model: Model) -> np.ndarray:
+    """(num_cells,) fill fraction of every cell by the GIMPs of all ranks (collective)."""
+    st, grid = model.state, model.grid
+    return model.background.comm.allreduce(cell_fill_fraction(grid, split_gimps(grid, st.x, st.l, st.v)))
+
+
+def gather_state(model: Model) -> GimpState | None:
+    """All GIMPs on rank 0, sorted by global id (None on the other ranks)."""
+    comm = model.background.comm
+    if comm.size == 1:
+        return model.state
+    parts = comm.gather(pack(model.state), root=0)
+    if comm.rank != 0:
+        return None
+    st = unpack(np.concatenate(parts))
+    return take(st, np.argsort(st.gid, kind="stable"))
+
+
 # ---------------------------------------------------------------------------------------- run
 def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> RunResult:
-    """Run the problem in ``config`` (from :func:`mpmx.config.load_config`)."""
+    """Run the problem in ``config`` (from :func:`mpmx.config.load_config`) on ``comm``."""
     from mpmx.fem import LinearSolver
     from mpmx.output.writer import OutputWriter
 
     comm = comm or MPI.COMM_WORLD
-    if comm.size > 1:
-        raise InputError("mpirun with more than one rank is not supported yet; run in serial")
     wall0 = time.perf_counter()
     log = RunLog(comm, quiet=quiet)
     solver_cfg = config["Solver"]
@@ -268,10 +359,10 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
 
     # the initial state, as the tutorial's first block
     log.increment_header(0.0)
-    log.isolated(int(isolated_gimps(model.grid, split_gimps(model.grid, model.state.x, model.state.l,
-                                                            model.state.v)).sum()))
+    *_, fill, n_isolated = locate_points(model)
+    log.isolated(n_isolated)
     log.iteration(0, 0.0, dt_nominal)
-    writer.write_increment(0, 0.0, np.zeros(model.background.num_dofs), log)
+    writer.write_increment(0, 0.0, None, log)
 
     history = []
     t, dt, increment = 0.0, dt_nominal, 0
@@ -283,7 +374,7 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
             log.increment_header(t_end)
             try:
                 setup = setup_step(model, t_end, dt, log)
-                du, trial, contact, errors = newton(setup, solver, tol, max_iter, dt, log, model.timer)
+                res = newton(setup, solver, tol, max_iter, dt, log, model.timer)
                 break
             except (FloatingPointError, np.linalg.LinAlgError) as exc:
                 if dt / 2 < dt_min * (1 - 1e-9):
@@ -297,24 +388,28 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
                 cuts += 1
                 log.cut(str(exc), dt)
         with model.timer("update"):
-            update_points(model, setup.system, du, trial)
+            update_points(model, setup.system, res.du_local, res.trial)
+            migrate(model)
         increment += 1
         t = t_end
-        force = contact.total_force if contact is not None else np.zeros(3)
-        history.append(IncrementRecord(increment, t, dt, errors, cuts, force))
+        force = res.contact.total_force if res.contact is not None else np.zeros(3)
+        history.append(IncrementRecord(increment, t, dt, res.errors, cuts, comm.allreduce(force)))
         last = t >= 1.0 - 1e-12
         with model.timer("output"):
-            writer.write_increment(increment, t, du, log, last=last)
+            du_all = res.dist.gather(res.du)
+            writer.write_increment(increment, t, du_all, log, last=last)
+        res.du.destroy()
         if cuts:
             dt = min(2 * dt, dt_nominal)  # grow back after a cut
 
     st = model.state
+    top = comm.allreduce(float(np.max(st.x[:, 2] + st.l[:, 2], initial=-np.inf)), op=MPI.MAX)
+    vs = comm.allreduce(float(np.sum(st.v * st.sigma[:, 2, 2])))
+    v = comm.allreduce(float(np.sum(st.v)))
     result = RunResult(
-        pen_factor=model.penalty_factor,
-        final_height=float(np.max(st.x[:, 2] + st.l[:, 2])),
-        avg_stress_zz=float(np.sum(st.v * st.sigma[:, 2, 2]) / np.sum(st.v)),
+        pen_factor=model.penalty_factor, final_height=top, avg_stress_zz=vs / v,
         min_rb_pos=model.body.lowest_point if model.body is not None else float("nan"),
-        history=history, output_dir=out_dir, state=st,
+        history=history, output_dir=out_dir, state=gather_state(model),
     )
     writer.finish(result)
     result.files = writer.files

@@ -1,6 +1,7 @@
 """The assembled Newton matrix is the derivative of the residual (contact, cut cells, ghost)."""
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from conftest import write_input
 from mpmx.config import load_config
@@ -86,7 +87,12 @@ def test_ghost_penalty_vanishes_on_linear_fields_only(tmp_path):
     active = np.ones(grid.num_cells, dtype=bool)
     partial = np.zeros(grid.num_cells, dtype=bool)
     partial[grid.cell_id(np.array([1, 1, 2]))] = True  # one cut cell on top of the centre
-    KG = bg.ghost_matrix(active, partial, 1e6)
+
+    def ghost_matrix(ghost_value):
+        rows, cols, vals = bg.ghost_entries(active, partial, ghost_value)
+        return sp.csr_matrix((vals, (rows, cols)), shape=(bg.num_dofs, bg.num_dofs))
+
+    KG = ghost_matrix(1e6)
     X = grid.node_coordinates()
     linear = (X @ np.array([[0.1, 0.2, -0.3], [0.0, 0.5, 0.1], [0.2, -0.1, 0.4]])).ravel()
     u = np.zeros(bg.num_dofs)
@@ -97,7 +103,7 @@ def test_ghost_penalty_vanishes_on_linear_fields_only(tmp_path):
     energy = quad @ (KG @ quad)
     assert energy > 0
     # coefficient ghost_value * h / 3: the energy scales linearly with the ghost value
-    assert quad @ (bg.ghost_matrix(active, partial, 2e6) @ quad) / energy == pytest.approx(2, rel=1e-12)
+    assert quad @ (ghost_matrix(2e6) @ quad) / energy == pytest.approx(2, rel=1e-12)
     # only the faces of the cut cell with its 5 neighbours (its top face is on the boundary)
     assert len(bg.ghost_faces(active, partial)) == 5
-    assert bg.ghost_matrix(active, np.zeros_like(partial), 1e6) is None
+    assert bg.ghost_entries(active, np.zeros_like(partial), 1e6) is None

@@ -1,3 +1,5 @@
-"""The only package that imports dolfinx: background mesh, dof tables, boundary dofs, compiled
-forms, PETSc matrices and linear solvers. A newer dolfinx is a change here and nowhere else."""
-from mpmx.fem.background import Background, LinearSolver, block_matrix, to_scipy  # noqa: F401
+"""The only package that imports dolfinx (background.py): background mesh, dof tables, boundary
+dofs, compiled forms. linear.py holds the PETSc side: global matrix and vectors, solvers.
+A newer dolfinx is a change here and nowhere else."""
+from mpmx.fem.background import Background  # noqa: F401
+from mpmx.fem.linear import DistributedSystem, LinearSolver, block_matrix, to_scipy  # noqa: F401

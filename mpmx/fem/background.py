@@ -30,47 +30,74 @@ for _name in ("ffcx", "UFL", "FFCX", "dolfinx"):
 PLANES = {f"{s} {a}-plane": (i, j) for i, a in enumerate("xyz") for j, s in enumerate(("neg", "pos"))}
 
 
+def _allgather_concat(comm: MPI.Comm, arr: np.ndarray) -> np.ndarray:
+    """Concatenation over ranks (in rank order) of each rank's 1D int64 ``arr``."""
+    arr = np.ascontiguousarray(arr, dtype=np.int64)
+    counts = np.array(comm.allgather(arr.size))
+    out = np.empty(counts.sum(), dtype=np.int64)
+    comm.Allgatherv(arr, [out, counts])
+    return out
+
+
 class Background:
-    """dolfinx box mesh of hexahedra matching ``grid``, its vector Q1 space and dof tables."""
+    """dolfinx box mesh of hexahedra matching ``grid``, its vector Q1 space and dof tables.
+
+    The system's numbering is dolfinx's global one: dof = 3 * block + component, each rank
+    owning a contiguous range of blocks. Tables replicated on every rank map structured node
+    ids to global blocks and structured cells to their owning rank, so a rank can address any
+    node a GIMP or corner touches, owned or not.
+    """
 
     def __init__(self, grid: StructuredGrid, comm: MPI.Comm = MPI.COMM_WORLD):
         self.grid = grid
         self.comm = comm
         t0 = time.perf_counter()
+        ghost_mode = dolfinx.mesh.GhostMode.shared_facet if comm.size > 1 else dolfinx.mesh.GhostMode.none
         self.mesh = dolfinx.mesh.create_box(
-            comm, [grid.origin, grid.upper], [int(n) for n in grid.n], dolfinx.mesh.CellType.hexahedron)
+            comm, [grid.origin, grid.upper], [int(n) for n in grid.n], dolfinx.mesh.CellType.hexahedron,
+            ghost_mode=ghost_mode)
         self.V = dolfinx.fem.VectorFunctionSpace(self.mesh, ("Lagrange", 1))
         self.bs = self.V.dofmap.index_map_bs
         imap = self.V.dofmap.index_map
-        self.num_blocks = imap.size_local + imap.num_ghosts
+        self.num_owned_blocks = imap.size_local
+        self.block_range = tuple(imap.local_range)  # owned global blocks [b0, b1)
+        self.num_blocks = imap.size_global  # global
         self.num_dofs = self.bs * self.num_blocks
 
-        # structured node id -> dolfinx dof block
-        X = self.V.tabulate_dof_coordinates()[: self.num_blocks]
-        node_ijk = np.rint((X - grid.origin) / grid.h).astype(np.int64)
-        self.node_block = np.full(grid.num_nodes, -1, dtype=np.int64)
-        self.block_node = grid.node_id(node_ijk)  # dolfinx dof block -> structured node id
-        self.node_block[self.block_node] = np.arange(self.num_blocks)
+        # structured node id <-> global dof block (replicated tables)
+        n_local = imap.size_local + imap.num_ghosts
+        X = self.V.tabulate_dof_coordinates()[:n_local]
+        local_nodes = grid.node_id(np.rint((X - grid.origin) / grid.h).astype(np.int64))
+        self.owned_nodes = local_nodes[: imap.size_local]
+        owned_global = np.arange(*self.block_range, dtype=np.int64)
+        nodes_all = _allgather_concat(comm, self.owned_nodes)
+        blocks_all = _allgather_concat(comm, owned_global)
+        self.node_block = np.full(grid.num_nodes, -1, dtype=np.int64)  # struct node -> global block
+        self.node_block[nodes_all] = blocks_all
+        self.block_node = np.empty(self.num_blocks, dtype=np.int64)  # global block -> struct node
+        self.block_node[blocks_all] = nodes_all
 
-        # structured cell id -> dolfinx local cell
+        # structured cell id <-> dolfinx local cell; owning rank of every cell (replicated)
         tdim = self.mesh.topology.dim
         cmap = self.mesh.topology.index_map(tdim)
         self.num_cells_local = cmap.size_local + cmap.num_ghosts
         gdofs = self.mesh.geometry.dofmap.array.reshape(-1, 8)[: self.num_cells_local]
         mid = self.mesh.geometry.x[gdofs].mean(axis=1)
-        cell_ijk = np.floor((mid - grid.origin) / grid.h).astype(np.int64)
+        cell_struct = grid.cell_id(np.floor((mid - grid.origin) / grid.h).astype(np.int64))
         self.cell_local = np.full(grid.num_cells, -1, dtype=np.int64)
-        self.cell_local[grid.cell_id(cell_ijk)] = np.arange(self.num_cells_local)
+        self.cell_local[cell_struct] = np.arange(self.num_cells_local)
+        self.owned_cells = cell_struct[: cmap.size_local]
+        self.cell_owner = np.empty(grid.num_cells, dtype=np.int32)
+        counts = comm.allgather(self.owned_cells.size)
+        self.cell_owner[_allgather_concat(comm, self.owned_cells)] = np.repeat(
+            np.arange(comm.size, dtype=np.int32), counts)
 
         # interior facets and their two cells (structured ids), for the ghost-penalty faces
         self.mesh.topology.create_connectivity(tdim - 1, tdim)
         f2c = self.mesh.topology.connectivity(tdim - 1, tdim)
         fmap = self.mesh.topology.index_map(tdim - 1)
-        n_facets = fmap.size_local + fmap.num_ghosts
-        counts = np.diff(f2c.offsets)[:n_facets]
+        counts = np.diff(f2c.offsets)[: fmap.size_local]  # owned facets: each integrated once
         self.interior_facets = np.flatnonzero(counts == 2).astype(np.int32)
-        cell_struct = np.empty(self.num_cells_local, dtype=np.int64)
-        cell_struct[self.cell_local[self.cell_local >= 0]] = np.flatnonzero(self.cell_local >= 0)
         pairs = f2c.array[f2c.offsets[self.interior_facets][:, None] + np.arange(2)]
         self.facet_cells = cell_struct[pairs]  # (n_interior, 2) structured cell ids
         self._ghost_value = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
@@ -79,22 +106,30 @@ class Background:
 
     # ------------------------------------------------------------------ dofs
     def node_dofs(self, nodes: np.ndarray) -> np.ndarray:
-        """(..., 3) dofs of structured node ids ``nodes`` (...)."""
+        """(..., 3) global dofs of structured node ids ``nodes`` (...)."""
         return self.bs * self.node_block[nodes][..., None] + np.arange(self.bs)
 
     def plane_dofs(self, plane: str, component: int) -> np.ndarray:
-        """Dofs of ``component`` on the nodes of a boundary ``plane`` (e.g. ``"neg z-plane"``)."""
+        """Owned global dofs of ``component`` on the nodes of a boundary ``plane``."""
         axis, side = PLANES[plane]
         coord = self.grid.origin[axis] + side * self.grid.n[axis] * self.grid.h
         tol = 1e-8 * self.grid.h
         verts = dolfinx.mesh.locate_entities_boundary(
             self.mesh, 0, lambda x: np.abs(x[axis] - coord) < tol)
-        return np.asarray(dolfinx.fem.locate_dofs_topological(self.V.sub(component), 0, verts),
-                          dtype=np.int64)
+        local = np.asarray(dolfinx.fem.locate_dofs_topological(self.V.sub(component), 0, verts),
+                           dtype=np.int64)
+        local = local[local < self.bs * self.num_owned_blocks]
+        return local + self.bs * self.block_range[0]
 
     def component_dofs(self, component: int) -> np.ndarray:
-        """Every dof of ``component``."""
-        return self.bs * np.arange(self.num_blocks, dtype=np.int64) + component
+        """Every owned global dof of ``component``."""
+        return self.bs * np.arange(*self.block_range, dtype=np.int64) + component
+
+    def owned_node_dofs(self, nodes: np.ndarray) -> np.ndarray:
+        """Owned global dofs (flat) of the structured ``nodes`` that this rank owns."""
+        blocks = self.node_block[nodes]
+        blocks = blocks[(blocks >= self.block_range[0]) & (blocks < self.block_range[1])]
+        return (self.bs * blocks[:, None] + np.arange(self.bs)).ravel()
 
     # ------------------------------------------------------------------ ghost penalty
     def ghost_faces(self, active: np.ndarray, partial: np.ndarray) -> np.ndarray:
@@ -103,12 +138,13 @@ class Background:
         on = active[c0] & active[c1] & (partial[c0] | partial[c1])
         return self.interior_facets[on]
 
-    def ghost_matrix(self, active: np.ndarray, partial: np.ndarray, ghost_value: float):
-        """Assemble the ghost penalty K_G [N/m] for structured-cell indicators ``active`` and
-        ``partial`` (num_cells,) bool, as scipy CSR in dolfinx dof numbering; None if no face
-        needs it. The form is built on the faces of this step only (JIT-cached after the first)."""
+    def ghost_entries(self, active: np.ndarray, partial: np.ndarray, ghost_value: float):
+        """Nonzero entries of the ghost penalty K_G [N/m] on this rank's owned faces, for
+        structured-cell indicators ``active`` and ``partial`` (num_cells,) bool: global rows,
+        global columns and values (COO), or None when no face needs it anywhere (collective).
+        The form is built on this step's faces only (JIT-cached after the first)."""
         faces = self.ghost_faces(active, partial)
-        if faces.size == 0:
+        if self.comm.allreduce(faces.size) == 0:
             return None
         tags = dolfinx.mesh.meshtags(self.mesh, self.mesh.topology.dim - 1, faces,
                                      np.ones(faces.size, dtype=np.int32))
@@ -117,9 +153,12 @@ class Background:
         form = dolfinx.fem.form(ghost_penalty_form(self.V, self._ghost_value, self._h, dS))
         A = dolfinx.fem.petsc.assemble_matrix(form)
         A.assemble()
-        indptr, indices, data = A.getValuesCSR()
+        indptr, indices, data = A.getValuesCSR()  # owned rows, global columns
+        r0 = A.getOwnershipRange()[0]
         A.destroy()
-        return sp.csr_matrix((data, indices, indptr), shape=(self.num_dofs, self.num_dofs))
+        rows = r0 + np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+        keep = data != 0.0
+        return rows[keep].astype(np.int64), indices[keep].astype(np.int64), data[keep]
 
     # ------------------------------------------------------------------ output helpers
     def structured_mesh(self) -> tuple[np.ndarray, np.ndarray]:
@@ -127,65 +166,3 @@ class Background:
         g = self.grid
         cells = g.cell_ijk(np.arange(g.num_cells))
         return g.node_coordinates(), g.cell_nodes(cells)
-
-
-def block_matrix(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, num_blocks: int,
-                 comm: MPI.Comm = MPI.COMM_SELF) -> PETSc.Mat:
-    """PETSc BAIJ matrix with 3x3 blocks from a block-CSR pattern (sorted columns per row) and
-    the values ``data`` (nnzb * 9,) stored row-major within each block."""
-    A = PETSc.Mat().createBAIJ(size=(3 * num_blocks, 3 * num_blocks), bsize=3,
-                               csr=(indptr.astype(PETSc.IntType), indices.astype(PETSc.IntType),
-                                    data), comm=comm)
-    A.assemble()
-    return A
-
-
-def to_scipy(A: PETSc.Mat) -> sp.csr_matrix:
-    """A serial PETSc matrix as scipy CSR (for checks)."""
-    indptr, indices, data = A.convert("aij").getValuesCSR()
-    return sp.csr_matrix((data, indices, indptr), shape=A.getSize())
-
-
-class LinearSolver:
-    """PETSc KSP for K du = -r with Dirichlet dofs eliminated by zeroing rows and columns.
-
-    ``kind``: ``"mumps"`` / ``"superlu_dist"`` / ``"petsc-lu"`` (direct), ``"cg-gamg"``
-    (iterative, for large symmetric problems), ``"auto"`` (MUMPS if PETSc has it, else PETSc LU).
-    """
-
-    def __init__(self, comm: MPI.Comm, kind: str = "auto"):
-        self.comm = comm
-        if kind == "auto":
-            kind = "mumps" if PETSc.Sys.hasExternalPackage("mumps") else "petsc-lu"
-        self.kind = kind
-        self.ksp = PETSc.KSP().create(comm)
-        if kind == "cg-gamg":
-            self.ksp.setType("cg")
-            self.ksp.getPC().setType("gamg")
-            self.ksp.setTolerances(rtol=1e-12, atol=1e-50, max_it=5000)
-        else:
-            self.ksp.setType("preonly")
-            pc = self.ksp.getPC()
-            pc.setType("lu")
-            if kind in ("mumps", "superlu_dist"):
-                pc.setFactorSolverType(kind)
-        self.last_time = 0.0
-
-    def solve(self, A: PETSc.Mat, rhs: np.ndarray, fixed: np.ndarray) -> np.ndarray:
-        """Solve ``A x = rhs`` with ``x[fixed] = 0``; ``A`` is modified (rows/columns zeroed)."""
-        t0 = time.perf_counter()
-        fixed = fixed.astype(PETSc.IntType)
-        A.zeroRowsColumns(fixed, diag=1.0)
-        b = A.createVecRight()
-        b.array[:] = rhs
-        b.array[fixed] = 0.0
-        x = A.createVecRight()
-        self.ksp.setOperators(A)
-        self.ksp.solve(b, x)
-        reason = self.ksp.getConvergedReason()
-        if reason < 0:
-            raise FloatingPointError(f"linear solve failed (KSP reason {reason})")
-        out = x.array.copy()
-        b.destroy(); x.destroy()
-        self.last_time = time.perf_counter() - t0
-        return out

@@ -43,22 +43,30 @@ class OutputWriter:
         self.files[name].append(path)
         return path
 
-    def write_increment(self, n: int, time: float, du: np.ndarray, log, last: bool = False) -> None:
-        """Write the files of increment ``n`` (every ``output every`` increments and the last)."""
+    def write_increment(self, n: int, time: float, du, log, last: bool = False) -> None:
+        """Write the files of increment ``n`` (every ``output every`` increments and the last).
+
+        Collective: every rank calls it; the GIMPs are gathered and rank 0 writes. ``du`` is the
+        converged global increment on rank 0 (dof order; None for the initial state)."""
         if not (self.vtu or self.vtk) or (n % self.every != 0 and not last):
+            return
+        from mpmx.simulation import gather_state, global_fill
+
+        model = self.model
+        st = gather_state(model) if self.vtu else None
+        fill = global_fill(model) if self.vtu else None
+        if model.background.comm.rank != 0:
             return
         log.storage_start()
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        model, st = self.model, self.model.state
         if self.vtu:
             points, cells = self._mesh
             bg = model.background
-            pieces_active = self._active_cells()
-            nodal = du.reshape(-1, 3)[bg.node_block]
+            nodal = np.zeros((bg.grid.num_nodes, 3)) if du is None else du.reshape(-1, 3)[bg.node_block]
             path = self._record("Octree", n, time, ".vtu")
             write_background_mesh(path, points, cells,
-                                  cell_data={"Sim active": pieces_active[0].astype(np.int32),
-                                             "fill fraction": pieces_active[1]},
+                                  cell_data={"Sim active": (fill > 0.0).astype(np.int32),
+                                             "fill fraction": fill},
                                   point_data={"displacement": nodal})
             self._series_for("Octree").add(time, path)
             path = self._record("mpDataV", n, time, ".vtu")
@@ -73,16 +81,9 @@ class OutputWriter:
             self._series_for("rbData").add(time, path)
         log.storage_done()
 
-    def _active_cells(self):
-        from mpmx.gimp import cell_fill_fraction, split_gimps
-
-        st, grid = self.model.state, self.model.grid
-        fill = cell_fill_fraction(grid, split_gimps(grid, st.x, st.l, st.v))
-        return fill > 0.0, fill
-
     def finish(self, result) -> None:
-        """End of run: the summary row for ``"text data": "contact cube"``."""
-        if self.cfg.get("text data", "none") == "contact cube":
+        """End of run: the summary row for ``"text data": "contact cube"`` (rank 0)."""
+        if self.cfg.get("text data", "none") == "contact cube" and self.model.background.comm.rank == 0:
             from mpmx.simulation import SUMMARY_HEADER
 
             self.out_dir.mkdir(parents=True, exist_ok=True)
