@@ -65,7 +65,7 @@ class MemoryEstimate:
 
 def _count(length: float, step: float) -> int:
     """How many steps of ``step`` make ``length`` (at least 1); the loader checked wholeness."""
-    ratio = length / step
+    ratio = length / step if step > 0 else math.inf
     return max(int(round(ratio)), 1) if math.isfinite(ratio) else 1
 
 

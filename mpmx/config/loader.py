@@ -335,7 +335,7 @@ def _check_gimp_spacing(config: dict[str, Any], errors: list[str]) -> None:
         extent = gimps.get(f"Initial GIMP distribution {a}")
         if not _valid(extent):
             continue
-        count = extent / spacing
+        count = extent / spacing if spacing > 0 else math.inf  # a denormal dx / 2 is 0
         if not math.isfinite(count):
             errors.append(f"{where} {a}: {extent:.10g} is too many GIMP spacings ({what})")
         elif round(count) < 1:
