@@ -22,6 +22,22 @@ def run(input_path, *, output_dir=None, quiet: bool = False, comm=None):
     from mpmx.config import load_config
 
     config = load_config(input_path)  # bad input is reported before the solver is imported
+    from mpi4py import MPI
+
+    from mpmx.errors import InputError, SolverError
     from mpmx.simulation import simulate
 
-    return simulate(config, output_dir=output_dir, quiet=quiet, comm=comm)
+    comm = comm or MPI.COMM_WORLD
+    try:
+        return simulate(config, output_dir=output_dir, quiet=quiet, comm=comm)
+    except (InputError, SolverError, KeyboardInterrupt):
+        raise  # reached by every rank together
+    except BaseException:
+        if comm.size > 1:  # an error on one rank would leave the others waiting forever
+            import sys
+            import traceback
+
+            traceback.print_exc()
+            sys.stderr.flush()
+            comm.Abort(1)
+        raise

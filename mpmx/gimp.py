@@ -54,7 +54,7 @@ def _axis_segments(grid: StructuredGrid, centre: np.ndarray, half: np.ndarray, a
     lo_raw, hi_raw = centre - half, centre + half
     lo = np.clip(lo_raw, o, o + n * h)
     hi = np.clip(hi_raw, o, o + n * h)
-    clipped = (lo > lo_raw + 1e-12 * h) | (hi < hi_raw - 1e-12 * h)
+    clipped = (lo > lo_raw + 1e-8 * h) | (hi < hi_raw - 1e-8 * h)  # beyond round-off
     first = np.clip(np.floor((lo - o) / h).astype(np.int64), 0, n - 1)
     last = np.clip(np.ceil((hi - o) / h).astype(np.int64) - 1, 0, n - 1)
     last = np.maximum(last, first)

@@ -72,8 +72,8 @@ def take(state: GimpState, idx: np.ndarray) -> GimpState:
 def pack(state: GimpState) -> np.ndarray:
     """(N, 43) float64: every array of every GIMP in one row (ids are exact below 2^53)."""
     n = state.size
-    return np.concatenate([getattr(state, name).reshape(n, -1).astype(float) for name, _ in LAYOUT],
-                          axis=1)
+    return np.concatenate([getattr(state, name).reshape(n, int(np.prod(shape))).astype(float)
+                           for name, shape in LAYOUT], axis=1)
 
 
 def unpack(buf: np.ndarray) -> GimpState:

@@ -1,0 +1,24 @@
+"""Run an input under MPI and dump what the parallel tests compare (rank 0 writes JSON).
+
+usage: run_case.py INPUT OUTPUT_DIR RESULT_JSON
+"""
+import json
+import sys
+
+import numpy as np
+from mpi4py import MPI
+
+import mpmx
+
+inp, out_dir, result_json = sys.argv[1:4]
+res = mpmx.run(inp, output_dir=out_dir, quiet=True)
+if MPI.COMM_WORLD.rank == 0:
+    st = res.state
+    json.dump({
+        "summary": [res.pen_factor, res.final_height, res.avg_stress_zz, res.min_rb_pos],
+        "errors": [h.errors for h in res.history],
+        "force": [h.contact_force.tolist() for h in res.history],
+        "count": int(st.size), "volume": float(st.v.sum()),
+        "gids": st.gid.tolist(), "szz": st.sigma[:, 2, 2].tolist(),
+        "ranks": MPI.COMM_WORLD.size,
+    }, open(result_json, "w"))

@@ -1,0 +1,78 @@
+"""mpirun -n N gives the serial answer: same summary row, Newton history, GIMP count and volume."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import write_input
+
+HERE = Path(__file__).parent / "mpi"
+MPIRUN = shutil.which("mpirun")
+pytestmark = pytest.mark.skipif(MPIRUN is None, reason="no mpirun")
+ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+           OMPI_MCA_rmaps_base_oversubscribe="1")
+
+
+def mpirun(n, *args, timeout=600):
+    cmd = [MPIRUN, "-n", str(n), "--oversubscribe", sys.executable, *map(str, args)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=ENV)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc
+
+
+def larger_variant(d):
+    """8x8x8 cells; a 3D body not aligned with the cells (cut cells, ghost faces) on rollers at
+    -x, -y, -z, free on +x, +y, nu = 0.3 (lateral expansion)."""
+    d["Mesh"].update({"domain size x": 0.8, "domain size y": 0.8, "domain size z": 0.8, "dx refined": 0.1})
+    d["Initial GIMP distribution"] = {
+        "Initial GIMP distribution x": 0.55, "Initial GIMP distribution y": 0.45,
+        "Initial GIMP distribution z": 0.5}
+    d["Boundary conditions"] = {"neg x-plane": "roller", "neg y-plane": "roller", "neg z-plane": "roller"}
+    d["Material"]["layers"][0]["assigned material properties"]["nu"] = 0.3
+    d["Rigid body"]["prescribed displacement z"] = -0.05
+    d["Solver"]["number of increments"] = 4
+
+
+def run_all(tmp_path, edit, ranks):
+    inp = write_input(tmp_path, edit)
+    out = {}
+    for n in ranks:
+        mpirun(n, HERE / "run_case.py", inp, tmp_path / f"out{n}", tmp_path / f"res{n}.json")
+        out[n] = json.loads((tmp_path / f"res{n}.json").read_text())
+    return out
+
+
+def assert_same(res, ref):
+    for a, b in zip(res["summary"], ref["summary"]):
+        assert abs(a - b) <= 1e-8 * abs(b), (res["summary"], ref["summary"])
+    assert res["count"] == ref["count"] and res["gids"] == ref["gids"]
+    assert res["volume"] == pytest.approx(ref["volume"], rel=1e-12)
+    assert len(res["errors"]) == len(ref["errors"])
+    for e, f in zip(res["errors"], ref["errors"]):
+        assert len(e) == len(f)
+        for x, y in zip(e, f):
+            if y > 1e-10:  # the final errors are round-off
+                assert abs(x - y) <= 1e-6 * y, (e, f)
+
+
+@pytest.mark.parametrize("case", ["tutorial", "larger"])
+def test_same_answer_on_1_2_3_ranks(tmp_path, case):
+    edit = None if case == "tutorial" else larger_variant
+    res = run_all(tmp_path, edit, (1, 2, 3))
+    assert res[1]["count"] == (64 if case == "tutorial" else 11 * 9 * 10)
+    for n in (2, 3):
+        assert_same(res[n], res[1])
+    # the CSV is written once, by rank 0
+    rows = (tmp_path / "out3" / "cube_summary.csv").read_text().splitlines()
+    assert len(rows) == 2
+
+
+def test_migration_keeps_every_gimp_once(tmp_path):
+    inp = write_input(tmp_path, larger_variant)
+    for n in (2, 3):
+        proc = mpirun(n, HERE / "migration.py", inp)
+        assert proc.stdout.startswith("OK")
