@@ -50,8 +50,19 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _rank() -> int:
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        return 0
+    return MPI.COMM_WORLD.rank
+
+
 def _report(prefix: str, exc: BaseException) -> None:
-    """``mpmx: <prefix>: <message>`` on stderr; further lines of the message indented."""
+    """``mpmx: <prefix>: <message>`` on stderr; further lines of the message indented. Bad input
+    and solver failures are reached by every rank together: only rank 0 prints them."""
+    if _rank() != 0:
+        return
     message = str(exc).replace("\n", "\n  ")
     print(f"mpmx: {prefix}: {message}", file=sys.stderr)
 

@@ -350,7 +350,7 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
         log.rigid_body(model.body.name, len(model.body.surface.vertices), len(model.body.faces))
     out_dir = Path(output_dir) if output_dir is not None else Path(config["Output Data"]["output directory"])
     writer = OutputWriter(out_dir, config["Output Data"], model)
-    solver = LinearSolver(comm, solver_cfg["linear solver"])
+    solver = LinearSolver(comm, solver_cfg["linear solver"], model.background.num_dofs)
 
     n_inc = solver_cfg["number of increments"]
     dt_nominal = 1.0 / n_inc

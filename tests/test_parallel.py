@@ -76,3 +76,26 @@ def test_migration_keeps_every_gimp_once(tmp_path):
     for n in (2, 3):
         proc = mpirun(n, HERE / "migration.py", inp)
         assert proc.stdout.startswith("OK")
+
+
+def test_errors_end_every_rank_with_one_message(tmp_path):
+    bad = write_input(tmp_path / "bad", lambda d: d["Mesh"].update({"dx refined": -0.4}))
+    cmd = [MPIRUN, "-n", "2", "--oversubscribe", sys.executable, "-m", "mpmx", "run", str(bad)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ENV)
+    assert proc.returncode == 2
+    assert proc.stderr.count("Mesh.dx refined") == 1 and "Traceback" not in proc.stderr
+    stuck = write_input(tmp_path / "stuck", lambda d: d["Solver"].update(
+        {"number of increments": 2, "max iterations": 1, "max increment cuts": 1}))
+    cmd[-1] = str(stuck)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ENV)
+    assert proc.returncode == 3
+    assert proc.stderr.count("did not converge") == 1 and "Traceback" not in proc.stderr
+
+
+def test_iterative_solver_gives_the_direct_answer(tmp_path, tutorial_run):
+    import mpmx
+
+    path = write_input(tmp_path, lambda d: d["Solver"].update({"linear solver": "cg-gamg"}))
+    res = mpmx.run(path, quiet=True)
+    assert res.avg_stress_zz == pytest.approx(tutorial_run.avg_stress_zz, rel=1e-8)
+    assert [h.iterations for h in res.history] == [h.iterations for h in tutorial_run.history]

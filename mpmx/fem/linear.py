@@ -109,14 +109,20 @@ class LinearSolver:
     """PETSc KSP for K du = -r with Dirichlet dofs eliminated by zeroing rows and columns.
 
     ``kind``: ``"mumps"`` / ``"superlu_dist"`` / ``"petsc-lu"`` (direct; petsc-lu is serial
-    only), ``"cg-gamg"`` (iterative, for large symmetric problems), ``"auto"``: MUMPS if PETSc
-    has it, else superlu_dist in parallel and PETSc LU in serial.
+    only), ``"cg-gamg"`` (conjugate gradients with smoothed-aggregation AMG, for large problems
+    with a symmetric tangent: elastic, frictionless), ``"auto"``: a direct solver (MUMPS if PETSc
+    has it, else superlu_dist in parallel and PETSc LU in serial) up to ``AUTO_DIRECT_MAX_DOFS``
+    dofs, where 3D LU fill-in and time are still affordable, CG + GAMG beyond.
     """
 
-    def __init__(self, comm: MPI.Comm, kind: str = "auto"):
+    AUTO_DIRECT_MAX_DOFS = 300_000
+
+    def __init__(self, comm: MPI.Comm, kind: str = "auto", num_dofs: int = 0):
         self.comm = comm
         if kind == "auto":
-            if PETSc.Sys.hasExternalPackage("mumps"):
+            if num_dofs > self.AUTO_DIRECT_MAX_DOFS:
+                kind = "cg-gamg"
+            elif PETSc.Sys.hasExternalPackage("mumps"):
                 kind = "mumps"
             else:
                 kind = "superlu_dist" if comm.size > 1 else "petsc-lu"
@@ -125,7 +131,7 @@ class LinearSolver:
         if kind == "cg-gamg":
             self.ksp.setType("cg")
             self.ksp.getPC().setType("gamg")
-            self.ksp.setTolerances(rtol=1e-12, atol=1e-50, max_it=5000)
+            self.ksp.setTolerances(rtol=1e-12, atol=1e-50, max_it=10000)
         else:
             self.ksp.setType("preonly")
             pc = self.ksp.getPC()
@@ -139,6 +145,9 @@ class LinearSolver:
         ``rhs`` are modified (rows/columns zeroed)."""
         t0 = time.perf_counter()
         fixed = fixed.astype(PETSc.IntType)
+        converted = self.kind == "cg-gamg" and "baij" in A.getType()
+        if converted:
+            A = A.convert("aij")  # PETSc 3.18's GAMG has no BAIJ graph support (block size is kept)
         A.zeroRowsColumns(fixed, diag=1.0)
         rhs.setValues(fixed, np.zeros(fixed.size), addv=PETSc.InsertMode.INSERT_VALUES)
         rhs.assemble()
@@ -146,6 +155,8 @@ class LinearSolver:
         self.ksp.setOperators(A)
         self.ksp.solve(rhs, x)
         reason = self.ksp.getConvergedReason()
+        if converted:
+            A.destroy()
         if reason < 0:
             raise FloatingPointError(f"linear solve failed (KSP reason {reason})")
         self.last_time = time.perf_counter() - t0
