@@ -292,6 +292,45 @@ def test_missing_file(tmp_path: Path) -> None:
     assert problems(path) == [f"{path}: input file not found"]
 
 
+def test_not_utf8(tmp_path: Path) -> None:
+    path = tmp_path / "input_data.json"
+    path.write_bytes(b'{"Mesh": "\xff"}')
+    assert problems(path) == [f"{path}: not a UTF-8 text file (invalid start byte at byte 10)"]
+
+
+def test_input_is_a_folder(tmp_path: Path) -> None:
+    assert problems(tmp_path) == [f"{tmp_path}: is a folder, not an input file"]
+
+
+def test_integer_literal_too_long(tmp_path: Path, tutorial: dict) -> None:
+    text = json.dumps(tutorial).replace('"number of increments": 20',
+                                        '"number of increments": ' + "9" * 5000)
+    [line] = problems(write_case(tmp_path, text))
+    assert line.startswith(f"{tmp_path / 'input_data.json'}: malformed JSON: ") and \
+        "integer string conversion" in line, line
+
+
+def test_nested_too_deeply(tmp_path: Path) -> None:
+    [line] = problems(write_case(tmp_path, '{"Mesh": ' + "[" * 100_000 + "]" * 100_000 + "}"))
+    assert line.endswith("malformed JSON: nested too deeply"), line
+
+
+def test_bad_layer_entries(tmp_path: Path, tutorial: dict) -> None:
+    layer = tutorial["Material"]["layers"][0]
+    layer["colour"] = "red"
+    layer["assigned material properties"]["G"] = 1.0
+    tutorial["Material"]["layers"].append(7)
+    tutorial["Material"]["number of layers"] = 2
+    assert problems(write_case(tmp_path, tutorial)) == [
+        "Material.layers[0].assigned material properties.G: unknown key (expected one of "
+        "'E', 'nu')",
+        "Material.layers[0].colour: unknown key (expected one of 'type', 'empirical data', "
+        "'assigned material properties')",
+        "Material.layers[1]: expected an object {...}, got 7",
+        "Material.layers: 2 layers given; only one is supported so far",
+    ]
+
+
 def test_top_level_not_an_object(tmp_path: Path) -> None:
     [line] = problems(write_case(tmp_path, "[1, 2]"))
     assert "the top level must be a JSON object" in line
@@ -504,3 +543,19 @@ def test_memory_is_checked_only_after_the_other_checks(tmp_path: Path, tutorial:
     tutorial["Solver"]["tolerance"] = -1
     assert problems(write_case(tmp_path, tutorial)) == [
         "Solver.tolerance: expected a number > 0, got -1"]
+
+
+@pytest.mark.parametrize("folder, expected", [
+    ("output", "cannot make the folder '{tmp}/output': no permission to write in '{tmp}'"),
+    (".", "cannot write in the folder '{tmp}' (no permission)"),
+])
+def test_output_folder_not_writable(tmp_path: Path, tutorial: dict,
+                                    monkeypatch: pytest.MonkeyPatch, folder: str,
+                                    expected: str) -> None:
+    # as root every folder is writable, so the permission is faked
+    real_access = loader.os.access
+    monkeypatch.setattr(loader.os, "access",
+                        lambda p, mode: False if Path(p) == tmp_path else real_access(p, mode))
+    tutorial["Output Data"]["output directory"] = folder
+    [line] = problems(write_case(tmp_path, tutorial))
+    assert line == "Output Data.output directory: " + expected.format(tmp=tmp_path)

@@ -431,7 +431,9 @@ def _short_run(case: Case) -> Case:
     return Case(json.dumps(doc, indent=4).encode(), stl=case.stl, doc=doc, what=case.what)
 
 
-CLI_SEEDS = [0, 1, 2, 3, 4]
+# chosen among the first 300 seeds so that the outcomes differ: exit 2 (0, 1), a run that
+# finishes (7, 13), the GIMPs pushed out of the mesh: exit 3 (39)
+CLI_SEEDS = [0, 1, 7, 13, 39]
 
 
 @pytest.mark.parametrize("seed", CLI_SEEDS)

@@ -438,11 +438,18 @@ def _folder_problem(folder: Path) -> str | None:
     """Why ``folder`` cannot be used (or made) as the output folder, or None. Touches nothing."""
     try:
         if folder.exists():
-            return None if folder.is_dir() else f"'{folder}' exists and is not a folder"
+            if not folder.is_dir():
+                return f"'{folder}' exists and is not a folder"
+            if not os.access(folder, os.W_OK | os.X_OK):
+                return f"cannot write in the folder '{folder}' (no permission)"
+            return None
         for parent in folder.parents:
             if parent.exists():
                 if not parent.is_dir():
                     return f"cannot make the folder '{folder}': '{parent}' is a file"
+                if not os.access(parent, os.W_OK | os.X_OK):
+                    return f"cannot make the folder '{folder}': no permission to write in " \
+                           f"'{parent}'"
                 return None
     except (OSError, ValueError) as exc:
         return f"'{folder}' cannot be a folder: {getattr(exc, 'strerror', None) or exc}"

@@ -233,7 +233,8 @@ CROSS_CHECKS: tuple[str, ...] = (
     "triangles with finite coordinates and is a closed (watertight) surface enclosing a "
     "volume.",
     "The `Output Data` `output directory` is a folder or can be made: neither it nor a "
-    "folder above it is an existing file. Loading the input never creates it.",
+    "folder above it is an existing file, and the nearest existing one is writable. Loading "
+    "the input never creates it.",
     "File and folder names contain no NUL character, and a leading `~user` names a user "
     "that exists.",
     "The run fits in memory: the estimate of `mpmx.resources.estimate_memory` (see below) "
