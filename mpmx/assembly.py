@@ -5,7 +5,7 @@ Unknown: the nodal displacement increment ``du`` since the start of the step (do
     dF_p      = I + sum_v du_v (x) grad S_vp                       (grad in the start-of-step mesh)
     f_int,v   = sum_p v_p sigma_p grad_x S_vp,   grad_x S = dF^-T grad S,   v_p = det(dF) v_p,n
     K_vw      = sum_p v_p  grad_x S_v . a_p . grad_x S_w,   a_ijkl = A_ijkl / J - sigma_il delta_jk
-    r         = f_int + K_G du - f_contact
+    r         = f_int + K_G du - f_contact - f_body,   f_body,v = sum_p m_p g S_vp (gravity)
 
 The matrix pattern. A GIMP couples every node of the cells it overlaps (8 nodes inside one cell,
 27 straddling a cell corner), wider than dolfinx's Q1 pattern. On the structured grid two nodes
@@ -24,7 +24,7 @@ from mpmx.contact.penalty import ContactCorners, ContactState, narrow_phase
 from mpmx.contact.rigid import RigidBody
 from mpmx.gimp import GimpBasis, StencilGroup, stencil_offsets
 from mpmx.grid import StructuredGrid
-from mpmx.materials.hencky import hencky_update
+from mpmx.materials import update as material_kernel
 from mpmx.points import GimpState
 from mpmx.tensor import det_inv3
 from mpmx.timing import Timer
@@ -81,7 +81,7 @@ def material_update(state: GimpState, materials, dF: np.ndarray, sel: np.ndarray
         s = np.flatnonzero(mat == m)
         if s.size == 0:
             continue
-        out = hencky_update(model, dF[s], state.be[idx][s], J[s], tangent=tangent)
+        out = material_kernel(model, dF[s], state.be[idx][s], J[s], tangent=tangent)
         be[s], tau[s], sigma[s] = out[:3]
         if tangent:
             A[s] = out[3]
@@ -99,7 +99,7 @@ class StepSystem:
 
     def __init__(self, state: GimpState, materials, basis: GimpBasis, background,
                  ghost, corners: ContactCorners | None, body: RigidBody | None,
-                 timer: Timer | None = None):
+                 timer: Timer | None = None, body_force: np.ndarray | None = None):
         self.state = state
         self.materials = materials
         self.basis = basis
@@ -116,6 +116,12 @@ class StepSystem:
         self.group_dofs = [self.local_dofs(g.nodes) for g in basis.groups]  # (n, s, 3)
         if self.corners is not None:
             self.corner_dofs = self.local_dofs(self.corners.nodes)  # (nc, 8, 3)
+        # dead body force (gravity): f_v = sum_p m_p g S_vp, fixed during the step
+        self.f_body = np.zeros(self.num_dofs)
+        if body_force is not None:
+            for g, dofs in zip(basis.groups, self.group_dofs):
+                self.f_body += np.bincount(dofs.ravel(), minlength=self.num_dofs,
+                                           weights=(g.S[:, :, None] * body_force[g.gimps][:, None, :]).ravel())
 
     def local_dofs(self, nodes: np.ndarray) -> np.ndarray:
         """(..., 3) local dofs of structured ``nodes`` (...)."""
@@ -212,7 +218,7 @@ class StepSystem:
                                      minlength=self.num_dofs)
                 if tangent:
                     data += self._ghost_data
-        f_ext = np.zeros(self.num_dofs)
+        f_ext = self.f_body.copy()
         contact = None
         with self.timer("contact"):
             if self.corners is not None:

@@ -25,7 +25,7 @@ from mpmx.errors import InputError, SolverError
 from mpmx.gimp import cell_fill_fraction, gimp_basis, gimps_per_cell, isolated_gimps, split_gimps
 from mpmx.grid import StructuredGrid
 from mpmx.log import RunLog
-from mpmx.materials.hencky import Hencky
+from mpmx.materials import MODELS
 from mpmx.points import GimpState, fill_block, pack, take, unpack
 from mpmx.timing import Timer
 
@@ -46,6 +46,8 @@ class Model:
     bc_dofs: np.ndarray  # Dirichlet dofs from the input (rollers, fixed components)
     penalty_factor: float
     ghost_value: float  # [Pa]
+    gravity: np.ndarray  # (3,) [m/s^2], ramped with the pseudo-time
+    density: np.ndarray  # (n_materials,) [kg/m^3]
     timer: Timer = field(default_factory=Timer)  # seconds per phase, for the log and bench/
 
 
@@ -66,8 +68,11 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     layers = config["Material"]["layers"]
     if len(layers) != 1:
         raise InputError("Material.layers: only one layer is supported so far")
-    materials = [Hencky(E=float(lay["assigned material properties"]["E"]),
-                        nu=float(lay["assigned material properties"]["nu"])) for lay in layers]
+    materials = [MODELS[lay.get("type", "Elastic")](E=float(lay["assigned material properties"]["E"]),
+                                                    nu=float(lay["assigned material properties"]["nu"]))
+                 for lay in layers]
+    density = np.array([float(lay["assigned material properties"].get("density", 0.0)) for lay in layers])
+    gravity = np.asarray(config["Solver"].get("gravity", [0.0, 0.0, 0.0]), dtype=float)
 
     background = Background(grid, comm)
     # each GIMP belongs to the rank owning the cell that holds its centre
@@ -85,18 +90,21 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     ghost_value = config["Solver"]["ghost factor"] * min(m.E for m in materials)
     return Model(config=config, grid=grid, background=background, state=state,
                  materials=materials, body=body, bc_dofs=bc_dofs, penalty_factor=pf,
-                 ghost_value=ghost_value)
+                 ghost_value=ghost_value, gravity=gravity, density=density)
 
 
 def boundary_dofs(bcs: dict, background) -> np.ndarray:
-    """Dofs fixed by the input: rollers fix the normal component on a plane, ``"x dof": "fixed"``
-    fixes that component everywhere."""
+    """Dofs fixed by the input: ``"roller"`` fixes the normal component on a plane, ``"fixed"``
+    every component (a clamp), ``"x dof": "fixed"`` fixes that component everywhere."""
     from mpmx.fem.background import PLANES
 
     dofs = [np.zeros(0, dtype=np.int64)]
     for plane, (axis, _) in PLANES.items():
-        if bcs.get(plane, "free") == "roller":
+        kind = bcs.get(plane, "free")
+        if kind == "roller":
             dofs.append(background.plane_dofs(plane, axis))
+        elif kind == "fixed":
+            dofs.extend(background.plane_dofs(plane, c) for c in range(3))
     for c, a in enumerate("xyz"):
         if bcs.get(f"{a} dof", "free") == "fixed":
             dofs.append(background.component_dofs(c))
@@ -214,8 +222,12 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
         if model.ghost_value > 0.0:
             ghost = bg.ghost_entries(active, partial, model.ghost_value)
     log.ghost(model.ghost_value)
+    body_force = None
+    if np.any(model.gravity != 0.0):  # dead load m_p g, ramped with the pseudo-time
+        mass = model.density[model.state.material] * model.state.v0
+        body_force = t_end * mass[:, None] * model.gravity[None, :]
     system = StepSystem(model.state, model.materials, basis, bg, ghost, corners, model.body,
-                        timer=timer)
+                        timer=timer, body_force=body_force)
     log.contact_sparse()
     with timer("bcs"):  # nodes that no GIMP supports are fixed for the step
         grid = model.grid
