@@ -72,7 +72,7 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
                                                     nu=float(lay["assigned material properties"]["nu"]))
                  for lay in layers]
     density = np.array([float(lay["assigned material properties"].get("density", 0.0)) for lay in layers])
-    gravity = np.asarray(config["Solver"].get("gravity", [0.0, 0.0, 0.0]), dtype=float)
+    gravity = np.array([config["Solver"][f"gravity {a}"] for a in "xyz"], dtype=float)
 
     background = Background(grid, comm)
     # each GIMP belongs to the rank owning the cell that holds its centre

@@ -159,20 +159,25 @@ SCHEMA: dict[str, Key] = {
     "Boundary conditions": block("Constraints on the faces of the mesh box and on whole "
                                  "displacement components.", {
         **{face: choice(f"`roller`: no {face[4]} displacement on the face at the "
-                        f"{'minimum' if face[:3] == 'neg' else 'maximum'} {face[4]} of the mesh.",
-                        ("roller", "free"), "free") for face in FACES},
+                        f"{'minimum' if face[:3] == 'neg' else 'maximum'} {face[4]} of the mesh; "
+                        "`fixed`: no displacement at all there (a clamp).",
+                        ("roller", "fixed", "free"), "free") for face in FACES},
         **{f"{a} dof": choice(f"`fixed`: the {a} displacement of every node is zero.",
                               ("fixed", "free"), "free") for a in "xyz"},
     }, default={}),
     "Material": block("The materials, one layer each.", {
         "number of layers": integer("How many entries `layers` has.", ge=1),
         "layers": list_of("The material layers.", block("One material layer.", {
-            "type": choice("Constitutive model: `Elastic` is Hencky hyperelasticity.",
-                           ("Elastic",)),
+            "type": choice("Constitutive model: `Elastic` (or `Hencky`) is Hencky "
+                           "hyperelasticity, `NeoHookean` compressible neo-Hookean "
+                           "(psi = mu/2 (I1 - 3) - mu ln J + lambda/2 (ln J)^2).",
+                           ("Elastic", "Hencky", "NeoHookean")),
             "empirical data": text("A free label for the layer.", ""),
             "assigned material properties": block("The parameters of the model.", {
                 "E": number("Young's modulus.", unit="Pa", gt=0),
                 "nu": number("Poisson's ratio.", gt=-1, lt=0.5),
+                "density": number("Mass density, for the weight under `gravity`.", 0.0,
+                                  unit="kg/m^3", ge=0),
             }),
         })),
     }),
@@ -187,7 +192,11 @@ SCHEMA: dict[str, Key] = {
     }, default=None),
     "Solver": block("The load stepping and the Newton-Raphson iterations.", {
         "solve type": choice("Only quasi-static analysis for now.", ("static",)),
-        "load type": choice("What drives the problem.", ("rigid body displacement",)),
+        "load type": choice("What drives the problem: the rigid body's prescribed displacement, "
+                            "or gravity alone (both are ramped with the pseudo-time).",
+                            ("rigid body displacement", "gravity")),
+        **_xyz(lambda a: number(f"Gravitational acceleration along {a}, a dead load rho g "
+                                "ramped with the pseudo-time.", 0.0, unit="m/s^2"), "gravity"),
         "number of increments": integer("Load increments over the run (pseudo-time step "
                                         "1 / number).", ge=1, le=MAX_INCREMENTS),
         "tolerance": number("Newton converges when |residual| / |reference force| falls "

@@ -167,6 +167,8 @@ def _cells_per_axis(extent: np.ndarray, dx: float, n_cells) -> list[int]:
 def _gravity(config: dict, gravity):
     """Gravity vector [m/s^2]: the ``gravity`` argument, else a top-level ``"gravity"`` entry of
     the config (a 3-list or a dict with x/y/z or "gravity x/y/z" keys), else none."""
+    if gravity is None and any(config.get("Solver", {}).get(f"gravity {a}", 0.0) for a in "xyz"):
+        gravity = [config["Solver"][f"gravity {a}"] for a in "xyz"]
     g = gravity if gravity is not None else config.get("gravity", config.get("Gravity"))
     if g is None:
         return None
