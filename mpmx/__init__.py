@@ -12,10 +12,11 @@ __version__ = "0.1.0"
 __all__ = ["run", "__version__"]
 
 
-def run(input_path, *, output_dir=None, quiet: bool = False, comm=None):
+def run(input_path, *, output_dir=None, quiet: bool = False, comm=None, restart=None):
     """Run the problem described by ``input_path`` (an AMPSSIE-style ``input_data.json``).
 
-    Returns a :class:`mpmx.simulation.RunResult`. Raises :class:`mpmx.errors.InputError` on bad
+    ``restart``: a ``checkpoint_<n>`` folder written by an earlier run of the same input (see
+    ``"checkpoint every"``) to continue from. Returns a :class:`mpmx.simulation.RunResult`. Raises :class:`mpmx.errors.InputError` on bad
     input (before any output is written) and :class:`mpmx.errors.SolverError` when an increment
     cannot be solved even at the minimum size.
     """
@@ -29,7 +30,7 @@ def run(input_path, *, output_dir=None, quiet: bool = False, comm=None):
 
     comm = comm or MPI.COMM_WORLD
     try:
-        return simulate(config, output_dir=output_dir, quiet=quiet, comm=comm)
+        return simulate(config, output_dir=output_dir, quiet=quiet, comm=comm, restart=restart)
     except (InputError, SolverError, KeyboardInterrupt):
         raise  # reached by every rank together
     except BaseException:

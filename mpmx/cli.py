@@ -2,11 +2,11 @@
 
 ::
 
-    mpmx run input_data.json [--output-dir DIR] [--quiet]
+    mpmx run input_data.json [--output-dir DIR] [--quiet] [--restart output/checkpoint_<n>]
     mpmx --version
 
 Exit statuses: 0 done, 1 unexpected error (with a traceback), 2 bad input or bad command line,
-3 solver failure, 130 interrupted.
+3 solver failure, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
 """
 from __future__ import annotations
 
@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--output-dir", metavar="DIR", default=None,
                      help="write the results here instead of the input's 'output directory'")
     run.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    run.add_argument("--restart", metavar="CHECKPOINT", default=None,
+                     help="continue from a checkpoint folder (output/checkpoint_<n>) of this input")
     return parser
 
 
@@ -46,7 +48,7 @@ def quiet_logging() -> None:
 
 def _run(args: argparse.Namespace) -> int:
     # mpmx.run validates the whole input before it imports the solver (and dolfinx)
-    mpmx.run(args.input, output_dir=args.output_dir, quiet=args.quiet)
+    mpmx.run(args.input, output_dir=args.output_dir, quiet=args.quiet, restart=args.restart)
     return EXIT_OK
 
 
@@ -78,8 +80,23 @@ def _abort_if_parallel() -> None:
         MPI.COMM_WORLD.Abort(EXIT_UNEXPECTED)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (e.g. a batch system ending the job), handled like Ctrl-C."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated(signum)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``mpmx`` console script; returns the exit status."""
+    import signal
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # usage error (2), --help or --version (0)
@@ -93,9 +110,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SolverError as exc:
         _report("solver failure", exc)
         return EXIT_SOLVER
-    except KeyboardInterrupt:
-        print("mpmx: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", 2)
+        if _rank() == 0:
+            print(f"mpmx: interrupted (signal {signum}); the files of every converged increment "
+                  "are complete (each is written whole, then renamed)", file=sys.stderr)
+        return 128 + signum
     except Exception:
         traceback.print_exc()
         _abort_if_parallel()

@@ -278,6 +278,7 @@ def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: 
             K.destroy()
             return NewtonResult(du, du_local, trial, contact, errors, dist)
         if it == max_iter:
+            worst = _largest_residual(r_g, free_owned, bg)
             break
         t0 = time.perf_counter()
         with (timer or Timer())("assembly"):
@@ -292,7 +293,20 @@ def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: 
         if timer is not None:
             timer.totals["solve"] += solver.last_time
             timer.counts["solve"] += 1
-    raise FloatingPointError(f"no convergence in {max_iter} iterations (error {errors[-1]:.3e})")
+    raise FloatingPointError(f"no convergence in {max_iter} iterations (error {errors[-1]:.3e}; "
+                             f"{worst})")
+
+
+def _largest_residual(r_g, free_owned: np.ndarray, bg) -> str:
+    """Where the residual is largest, for the failure message (collective)."""
+    r = np.where(free_owned, np.abs(r_g.array), 0.0)
+    i = int(np.argmax(r)) if r.size else 0
+    local = (float(r[i]) if r.size else -1.0, 3 * bg.block_range[0] + i)
+    value, dof = max(bg.comm.allgather(local))
+    node = bg.block_node[dof // 3]
+    x = bg.grid.origin + bg.grid.node_ijk(node) * bg.grid.h
+    return (f"largest residual {value:.3e} N in {'xyz'[dof % 3]} at the node "
+            f"({x[0]:.4g}, {x[1]:.4g}, {x[2]:.4g})")
 
 
 def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: TrialState) -> None:
@@ -348,8 +362,10 @@ def gather_state(model: Model) -> GimpState | None:
 
 
 # ---------------------------------------------------------------------------------------- run
-def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> RunResult:
-    """Run the problem in ``config`` (from :func:`mpmx.config.load_config`) on ``comm``."""
+def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, restart=None) -> RunResult:
+    """Run the problem in ``config`` (from :func:`mpmx.config.load_config`) on ``comm``;
+    ``restart``: a ``checkpoint_<n>`` folder of the same problem to continue from."""
+    from mpmx.checkpoint import read_checkpoint, write_checkpoint
     from mpmx.fem import LinearSolver
     from mpmx.output.writer import OutputWriter
 
@@ -369,15 +385,20 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
     dt_min = dt_nominal / 2 ** solver_cfg["max increment cuts"]
     tol, max_iter = solver_cfg["tolerance"], solver_cfg["max iterations"]
 
-    # the initial state, as the tutorial's first block
-    log.increment_header(0.0)
-    *_, fill, n_isolated = locate_points(model)
-    log.isolated(n_isolated)
-    log.iteration(0, 0.0, dt_nominal)
-    writer.write_increment(0, 0.0, None, log)
-
-    history = []
-    t, dt, increment = 0.0, dt_nominal, 0
+    checkpoint_every = config["Output Data"].get("checkpoint every", 0)
+    if restart is not None:
+        meta = read_checkpoint(restart, model)
+        t, dt, increment, history = meta["time"], meta["dt"], meta["increment"], meta["history"]
+        writer.restore(meta["writer"])
+        log.line(f"restarting from {restart}: increment {increment}, time {t:.5e}")
+    else:  # the initial state, as the tutorial's first block
+        log.increment_header(0.0)
+        *_, fill, n_isolated = locate_points(model)
+        log.isolated(n_isolated)
+        log.iteration(0, 0.0, dt_nominal)
+        writer.write_increment(0, 0.0, None, log)
+        history = []
+        t, dt, increment = 0.0, dt_nominal, 0
     while t < 1.0 - 1e-12:
         dt = min(dt, 1.0 - t)
         cuts = 0
@@ -413,6 +434,8 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None) -> R
         res.du.destroy()
         if cuts:
             dt = min(2 * dt, dt_nominal)  # grow back after a cut
+        if checkpoint_every and increment % checkpoint_every == 0 and not last:
+            write_checkpoint(out_dir, model, increment, t, dt, history, writer)
 
     st = model.state
     top = comm.allreduce(float(np.max(st.x[:, 2] + st.l[:, 2], initial=-np.inf)), op=MPI.MAX)

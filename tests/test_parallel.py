@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import write_input
@@ -99,3 +100,28 @@ def test_iterative_solver_gives_the_direct_answer(tmp_path, tutorial_run):
     res = mpmx.run(path, quiet=True)
     assert res.avg_stress_zz == pytest.approx(tutorial_run.avg_stress_zz, rel=1e-8)
     assert [h.iterations for h in res.history] == [h.iterations for h in tutorial_run.history]
+
+
+def test_restart_on_two_ranks_continues_the_run(tmp_path):
+    def edit(d):
+        larger_variant(d)
+        d["Output Data"]["checkpoint every"] = 2
+    inp = write_input(tmp_path, edit)
+    mpirun(2, HERE / "run_case.py", inp, tmp_path / "full", tmp_path / "full.json")
+    shutil.copytree(tmp_path / "full", tmp_path / "again")
+    (tmp_path / "again" / "cube_summary.csv").unlink()
+    mpirun(2, HERE / "run_case.py", inp, tmp_path / "again", tmp_path / "again.json",
+           tmp_path / "again" / "checkpoint_2")
+    full = json.loads((tmp_path / "full.json").read_text())
+    again = json.loads((tmp_path / "again.json").read_text())
+    # Not bit for bit in parallel: two uninterrupted 2-rank runs already differ in the last bit
+    # (MUMPS and PETSc's off-rank assembly sum in message-arrival order), so compare to 1e-12.
+    for a, b in zip(again["summary"], full["summary"]):
+        assert abs(a - b) <= 1e-12 * abs(b)
+    assert np.allclose(again["szz"], full["szz"], rtol=1e-12, atol=0)
+    assert again["gids"] == full["gids"]
+    # a checkpoint is for the rank count that wrote it
+    cmd = [MPIRUN, "-n", "1", sys.executable, "-m", "mpmx", "run", str(inp), "--restart",
+           str(tmp_path / "again" / "checkpoint_2")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ENV)
+    assert proc.returncode == 2 and "mpirun -n 2" in proc.stderr

@@ -29,6 +29,7 @@ def test_final_failure_exits_3_and_keeps_written_files(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 3, proc.stderr
     assert "did not converge" in proc.stderr and "minimum increment" in proc.stderr
+    assert "largest residual" in proc.stderr and " in z at the node (" in proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
     out = tmp_path / "output"
     # the initial state was written and is intact; nothing half-written is left behind

@@ -220,6 +220,9 @@ SCHEMA: dict[str, Key] = {
                                  "output"),
         "output every": integer("Write VTU/VTK every N increments, and always the last.",
                                 1, ge=1),
+        "checkpoint every": integer("Write the whole state to `checkpoint_<n>/` every N "
+                                    "increments (0: never); `mpmx run INPUT --restart "
+                                    "output/checkpoint_<n>` continues from it.", 0, ge=0),
     }, default={}),
 }
 

@@ -238,9 +238,10 @@ class PVDCollection:
     by an empty collection straight away (a new run overwrites the old series).
     """
 
-    def __init__(self, pvd_path: Path | str):
+    def __init__(self, pvd_path: Path | str, entries=()):
         self.path = Path(pvd_path)
-        self.entries: list[tuple[float, str, int]] = []  # (time, relative file, part)
+        # (time, relative file, part); a restarted run passes the series it continues
+        self.entries: list[tuple[float, str, int]] = [(float(t), str(f), int(p)) for t, f, p in entries]
         self.write()
 
     def add(self, time: float, data_file: Path | str, part: int = 0) -> None:

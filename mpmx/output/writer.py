@@ -81,6 +81,19 @@ class OutputWriter:
             self._series_for("rbData").add(time, path)
         log.storage_done()
 
+    def state_dict(self) -> dict:
+        """What a checkpoint needs to continue the series: files and .pvd entries so far."""
+        return {"files": {k: [str(p) for p in v] for k, v in self.files.items()},
+                "series": {k: c.entries for k, c in self._series.items()}}
+
+    def restore(self, state: dict) -> None:
+        """Continue the series of a checkpointed run (rank 0 rewrites the .pvd files)."""
+        self.files = {k: [Path(p) for p in v] for k, v in state["files"].items()}
+        if self.model.background.comm.rank == 0:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            for name, entries in state["series"].items():
+                self._series[name] = PVDCollection(self.out_dir / f"{name}.pvd", entries)
+
     def finish(self, result) -> None:
         """End of run: the summary row for ``"text data": "contact cube"`` (rank 0)."""
         if self.cfg.get("text data", "none") == "contact cube" and self.model.background.comm.rank == 0:

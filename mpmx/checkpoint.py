@@ -1,0 +1,83 @@
+"""Checkpoints: the whole state of a run every N increments, and restarting from one.
+
+``checkpoint_<n>/`` holds ``meta.json`` (increment, pseudo-time, increment size, history, the
+output series written so far, rank count, a fingerprint of the problem) and one
+``gimps_rank<r>.npy`` per rank (every GIMP array, packed, float64: exact). The folder is
+written under a temporary name and renamed, so a killed run never leaves half a checkpoint.
+A restart with the same input and the same rank count continues bit for bit.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from mpmx.errors import InputError
+from mpmx.points import pack, take, unpack
+
+FORMAT = 1
+
+
+def fingerprint(config: dict) -> str:
+    """Hash of every block that defines the problem (everything but the output settings)."""
+    physics = {k: v for k, v in config.items() if not k.startswith("_") and k != "Output Data"}
+    return hashlib.sha256(json.dumps(physics, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, history: list,
+                     writer) -> Path:
+    """Write ``out_dir/checkpoint_<increment>`` (collective)."""
+    comm = model.background.comm
+    final = Path(out_dir) / f"checkpoint_{increment}"
+    tmp = Path(out_dir) / f".checkpoint_{increment}.tmp"
+    if comm.rank == 0:
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+    comm.Barrier()
+    np.save(tmp / f"gimps_rank{comm.rank}.npy", pack(model.state))
+    comm.Barrier()
+    if comm.rank == 0:
+        meta = {
+            "format": FORMAT, "increment": increment, "time": t, "dt": dt, "ranks": comm.size,
+            "fingerprint": fingerprint(model.config),
+            "history": [{"increment": h.increment, "time": h.time, "dt": h.dt, "errors": h.errors,
+                         "cuts": h.cuts, "contact_force": list(map(float, h.contact_force))}
+                        for h in history],
+            "writer": writer.state_dict(),
+        }
+        (tmp / "meta.json").write_text(json.dumps(meta))
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    comm.Barrier()
+    return final
+
+
+def read_checkpoint(path: Path, model) -> dict:
+    """Load a checkpoint into ``model`` (its GIMPs on this rank); returns the metadata."""
+    from mpmx.simulation import IncrementRecord
+
+    comm = model.background.comm
+    path = Path(path)
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(f"--restart: {path} is not a readable mpmx checkpoint ({exc})") from None
+    if meta.get("format") != FORMAT:
+        raise InputError(f"--restart: {path} has checkpoint format {meta.get('format')}, "
+                         f"expected {FORMAT}")
+    if meta["ranks"] != comm.size:
+        raise InputError(f"--restart: {path} was written by {meta['ranks']} rank(s); restart it "
+                         f"with mpirun -n {meta['ranks']} (this run has {comm.size})")
+    if meta["fingerprint"] != fingerprint(model.config):
+        raise InputError(f"--restart: {path} was written for a different problem (the input "
+                         "changed outside \"Output Data\")")
+    state = unpack(np.load(path / f"gimps_rank{comm.rank}.npy"))
+    model.state = take(state, np.argsort(state.gid, kind="stable"))
+    meta["history"] = [IncrementRecord(h["increment"], h["time"], h["dt"], h["errors"], h["cuts"],
+                                       np.array(h["contact_force"])) for h in meta["history"]]
+    return meta
