@@ -93,7 +93,7 @@ def test_absent_optional_blocks(tmp_path: Path, tutorial: dict) -> None:
     assert set(config["Boundary conditions"].values()) == {"free"}
     assert config["Output Data"] == {"vtu data": "yes", "vtk data": "yes", "text data": "none",
                                      "output directory": str(tmp_path / "output"),
-                                     "output every": 1}
+                                     "output every": 1, "checkpoint every": 0}
 
 
 def test_gimp_origin_defaults_to_mesh_origin(tmp_path: Path, tutorial: dict) -> None:
