@@ -102,7 +102,7 @@ def test_iterative_solver_gives_the_direct_answer(tmp_path, tutorial_run):
     assert [h.iterations for h in res.history] == [h.iterations for h in tutorial_run.history]
 
 
-def test_restart_on_two_ranks_continues_the_run(tmp_path):
+def test_restart_on_two_ranks_is_bit_for_bit(tmp_path):
     def edit(d):
         larger_variant(d)
         d["Output Data"]["checkpoint every"] = 2
@@ -114,12 +114,9 @@ def test_restart_on_two_ranks_continues_the_run(tmp_path):
            tmp_path / "again" / "checkpoint_2")
     full = json.loads((tmp_path / "full.json").read_text())
     again = json.loads((tmp_path / "again.json").read_text())
-    # Not bit for bit in parallel: two uninterrupted 2-rank runs already differ in the last bit
-    # (MUMPS and PETSc's off-rank assembly sum in message-arrival order), so compare to 1e-12.
-    for a, b in zip(again["summary"], full["summary"]):
-        assert abs(a - b) <= 1e-12 * abs(b)
-    assert np.allclose(again["szz"], full["szz"], rtol=1e-12, atol=0)
-    assert again["gids"] == full["gids"]
+    # bit for bit: the partition is deterministic (mpmx.fem.background.slab_partitioner)
+    assert again["summary"] == full["summary"] and again["szz"] == full["szz"]
+    assert again["errors"] == full["errors"] and again["gids"] == full["gids"]
     # a checkpoint is for the rank count that wrote it
     cmd = [MPIRUN, "-n", "1", sys.executable, "-m", "mpmx", "run", str(inp), "--restart",
            str(tmp_path / "again" / "checkpoint_2")]

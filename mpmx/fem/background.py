@@ -15,6 +15,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx
+import dolfinx.cpp
 import dolfinx.fem
 import dolfinx.fem.petsc
 import dolfinx.mesh
@@ -39,6 +40,48 @@ def _allgather_concat(comm: MPI.Comm, arr: np.ndarray) -> np.ndarray:
     return out
 
 
+def slab_partitioner(comm: MPI.Comm, n: np.ndarray):
+    """A deterministic cell partitioner for ``create_box``: equal slabs of whole cell columns
+    along the longer horizontal axis (so a rigid body pressing on the top face is shared by all
+    ranks), with the facet-neighbour ghosts that dolfinx's shared_facet mode needs.
+
+    PT-SCOTCH, dolfinx's default, partitions differently from run to run; with this one runs on
+    the same rank count (and restarts) repeat each other bit for bit. Falls back to the default
+    when there are fewer columns of cells than ranks.
+    """
+    nx, ny = int(n[0]), int(n[1])
+    axis_cells = max(nx, ny)
+    if axis_cells < comm.size:
+        return dolfinx.cpp.mesh.create_cell_partitioner()
+
+    def owner(cells: np.ndarray, nparts: int) -> np.ndarray:
+        # create_box numbers its cells x fastest: cell = i + nx (j + ny k)
+        index = cells % nx if nx >= ny else (cells // nx) % ny
+        return ((index * nparts) // axis_cells).astype(np.int32)
+
+    def partition(_comm, nparts: int, graph, ghosting: bool):
+        n_local = graph.num_nodes
+        first = comm.exscan(n_local) or 0
+        own = owner(first + np.arange(n_local, dtype=np.int64), nparts)
+        rows, ranks = np.arange(n_local), own
+        if ghosting:  # the ranks owning a facet neighbour see the cell as a ghost
+            counts = np.diff(graph.offsets)
+            nbr_row = np.repeat(np.arange(n_local), counts)
+            nbr_own = owner(np.asarray(graph.array, dtype=np.int64), nparts)
+            other = nbr_own != own[nbr_row]
+            pairs = np.unique(np.stack([nbr_row[other], nbr_own[other]], axis=1), axis=0)
+            rows = np.concatenate([rows, pairs[:, 0]])
+            ranks = np.concatenate([ranks, pairs[:, 1]])
+        first_flag = np.concatenate([np.zeros(n_local, dtype=np.int8),
+                                     np.ones(rows.size - n_local, dtype=np.int8)])
+        order = np.lexsort((ranks, first_flag, rows))  # per cell: owner first, then ghost ranks
+        offsets = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n_local))])
+        return dolfinx.cpp.graph.AdjacencyList_int32(ranks[order].astype(np.int32),
+                                                    offsets.astype(np.int32))
+
+    return dolfinx.cpp.mesh.create_cell_partitioner(partition)
+
+
 class Background:
     """dolfinx box mesh of hexahedra matching ``grid``, its vector Q1 space and dof tables.
 
@@ -53,9 +96,12 @@ class Background:
         self.comm = comm
         t0 = time.perf_counter()
         ghost_mode = dolfinx.mesh.GhostMode.shared_facet if comm.size > 1 else dolfinx.mesh.GhostMode.none
+        kwargs = {}
+        if comm.size > 1:
+            kwargs["partitioner"] = slab_partitioner(comm, grid.n)
         self.mesh = dolfinx.mesh.create_box(
             comm, [grid.origin, grid.upper], [int(n) for n in grid.n], dolfinx.mesh.CellType.hexahedron,
-            ghost_mode=ghost_mode)
+            ghost_mode=ghost_mode, **kwargs)
         self.V = dolfinx.fem.VectorFunctionSpace(self.mesh, ("Lagrange", 1))
         self.bs = self.V.dofmap.index_map_bs
         imap = self.V.dofmap.index_map
