@@ -4,12 +4,13 @@ Python entry points::
 
     import mpmx
     result = mpmx.run("input_data.json")   # a RunResult: summary values and output paths
+    cmp = mpmx.compare("input_data.json")  # a CompareResult: MPM vs its FEM twin, report folder
 """
 from __future__ import annotations
 
 __version__ = "0.1.0"
 
-__all__ = ["run", "__version__"]
+__all__ = ["run", "compare", "__version__"]
 
 
 def run(input_path, *, output_dir=None, quiet: bool = False, comm=None, restart=None):
@@ -42,3 +43,20 @@ def run(input_path, *, output_dir=None, quiet: bool = False, comm=None, restart=
             sys.stderr.flush()
             comm.Abort(1)
         raise
+
+
+def compare(input_path, output_dir=None, quiet: bool = False, n_cells=None, *,
+            probe_depth=None, comm=None):
+    """Run the problem of ``input_path`` with mpmx and with its FEM twin
+    (:func:`mpmx.fem.reference.solve_reference`) and write a report to ``output_dir`` (default
+    ``compare/`` beside the input): a CSV and printed table of both solutions' reaction force,
+    probe displacement, sigma_zz mean and extremes and the L2 norm of the displacement
+    difference per increment, with PNG plots. ``n_cells``: the FEM mesh (default the MPM cell
+    size). Returns a :class:`mpmx.compare.CompareResult`; raises
+    :class:`mpmx.errors.InputError` on bad input and :class:`mpmx.errors.SolverError` when a
+    solver fails. See :mod:`mpmx.compare`.
+    """
+    from mpmx.compare import compare as _compare
+
+    return _compare(input_path, output_dir=output_dir, quiet=quiet, n_cells=n_cells,
+                    probe_depth=probe_depth, comm=comm)

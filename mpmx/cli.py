@@ -3,6 +3,7 @@
 ::
 
     mpmx run input_data.json [--output-dir DIR] [--quiet] [--restart output/checkpoint_<n>]
+    mpmx compare input_data.json [--report-dir DIR] [--fem-cells N|NX,NY,NZ] [--probe-depth D] [--quiet]
     mpmx --version
 
 Exit statuses: 0 done, 1 unexpected error (with a traceback), 2 bad input or bad command line,
@@ -36,7 +37,32 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     run.add_argument("--restart", metavar="CHECKPOINT", default=None,
                      help="continue from a checkpoint folder (output/checkpoint_<n>) of this input")
+    cmp_ = commands.add_parser(
+        "compare", help="run the problem and its FEM twin, write a comparison report",
+        description="Run the MPM problem of INPUT and its FEM twin (dolfinx, conforming "
+                    "hexahedra), then write a report folder: comparison.csv, comparison.txt, "
+                    "force_displacement.png, sigma_zz_vs_height.png and the MPM files in mpm/.")
+    cmp_.add_argument("input", metavar="INPUT", help="the input file (input_data.json)")
+    cmp_.add_argument("--report-dir", metavar="DIR", default=None,
+                      help="the report folder (default: compare/ beside the input)")
+    cmp_.add_argument("--fem-cells", metavar="N|NX,NY,NZ", type=_cells, default=None,
+                      help="FEM mesh: cells along the body's longest edge, or per axis "
+                           "(default: the MPM cell size)")
+    cmp_.add_argument("--probe-depth", metavar="D", type=float, default=None,
+                      help="thickness [m] of the GIMP layer at the probe face (default: one cell)")
+    cmp_.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     return parser
+
+
+def _cells(text: str):
+    """``--fem-cells``: one positive int or three, comma-separated."""
+    try:
+        n = [int(v) for v in text.split(",")]
+    except ValueError:
+        n = []
+    if len(n) not in (1, 3) or min(n) < 1:
+        raise argparse.ArgumentTypeError(f"expected N or NX,NY,NZ (positive integers), got {text!r}")
+    return n[0] if len(n) == 1 else tuple(n)
 
 
 def quiet_logging() -> None:
@@ -47,6 +73,10 @@ def quiet_logging() -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.command == "compare":
+        mpmx.compare(args.input, output_dir=args.report_dir, quiet=args.quiet,
+                     n_cells=args.fem_cells, probe_depth=args.probe_depth)
+        return EXIT_OK
     # mpmx.run validates the whole input before it imports the solver (and dolfinx)
     mpmx.run(args.input, output_dir=args.output_dir, quiet=args.quiet, restart=args.restart)
     return EXIT_OK

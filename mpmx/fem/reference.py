@@ -10,9 +10,13 @@ total-Lagrangian, conforming hexahedral finite element model on dolfinx 0.5.2.
   dP/dF filled by :func:`mpmx.materials.hencky.hencky_update` at the Gauss points;
   ``"NeoHookean"`` = pure UFL strain energy (see :mod:`mpmx.forms.reference`).
 * **Constraints** ("Boundary conditions"): ``"<side> <a>-plane": "roller"`` fixes the normal
-  component on that face of the body, when the body's face lies on that plane of the mesh (the
-  only case in which the MPM roller touches the body; otherwise it is skipped and a note says
-  so); ``"<a> dof": "fixed"`` fixes that component everywhere.
+  component on that face of the body, ``"fixed"`` all three (a clamp), when the body's face lies
+  on that plane of the mesh (the only case in which the MPM constraint touches the body;
+  otherwise it is skipped and a note says so). A face within ``PLANE_GAP`` cells of the plane
+  counts as on it, with a note: the MPM nodes on the plane then hold the body through the
+  sliver of the first cell, an O(gap / L) difference (the cantilever example keeps its clamped
+  root 0.05 mm off the mesh plane so that the root GIMPs' domains stay inside the mesh).
+  ``"<a> dof": "fixed"`` fixes that component everywhere.
 * **Rigid body**: its flat lowest face (triangles with outward normal -z at its lowest z) becomes
   a prescribed z displacement of the body's top-face nodes beneath it, ramped linearly to
   ``"prescribed displacement z"`` over the increments; x and y stay free there unless fixed
@@ -28,7 +32,9 @@ total-Lagrangian, conforming hexahedral finite element model on dolfinx 0.5.2.
 Returned per increment (:class:`ReferenceResult`): pseudo-time, reaction force of the top
 constraint on the body, top-centre displacement, volume-weighted (current configuration) mean,
 min and max Cauchy sigma_zz over the Gauss points, Newton residuals; ``sample(points, n)`` gives
-the displacement at initial positions (``Function.eval`` with a ``BoundingBoxTree``).
+the displacement at initial positions (``Function.eval`` with a ``BoundingBoxTree``);
+``gauss_points`` (initial positions of this rank's Gauss points) with ``sigma_zz_gauss[n]``
+(Cauchy sigma_zz there) and ``gauss_volume`` (their reference volumes).
 """
 from __future__ import annotations
 
@@ -65,6 +71,10 @@ MATERIALS = {
 
 #: ``"neg x-plane"`` etc. -> (axis, side): side 0 the minimum face, 1 the maximum face
 PLANES = {f"{s} {a}-plane": (i, j) for i, a in enumerate("xyz") for j, s in enumerate(("neg", "pos"))}
+
+#: a body face closer than this many cells (``Mesh."dx refined"``) to a constrained mesh plane
+#: is taken to lie on it
+PLANE_GAP = 1e-2
 
 
 # ------------------------------------------------------------------------------------ kernels
@@ -119,6 +129,9 @@ class ReferenceResult:
     iterations: np.ndarray  # (n,) Newton iterations
     volume: np.ndarray  # (n,) current volume [m^3]
     notes: list = field(default_factory=list)
+    gauss_points: np.ndarray = None  # (m, 3) initial positions of this rank's Gauss points
+    gauss_volume: np.ndarray = None  # (m,) their reference volumes [m^3]
+    sigma_zz_gauss: list = field(default_factory=list)  # per increment (m,) Cauchy sigma_zz [Pa]
     _displacements: list = field(default_factory=list, repr=False)  # dof arrays per increment
     _sampler: object = field(default=None, repr=False)
 
@@ -343,20 +356,27 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
 
     bc_cfg = config.get("Boundary conditions") or {}
     zero = PETSc.ScalarType(0.0)
+    gap_tol = PLANE_GAP * float(mesh_cfg["dx refined"])
     for plane, (axis, side) in PLANES.items():
-        if bc_cfg.get(plane, "free") != "roller":
+        bc_kind = bc_cfg.get(plane, "free")
+        if bc_kind not in ("roller", "fixed"):
             continue
         plane_coord = m_origin[axis] + side * m_size[axis]
         face_coord = origin[axis] + side * extent[axis]
-        if abs(plane_coord - face_coord) > tol_x:
-            notes.append(f"{plane} roller skipped: the body's face is not on the mesh plane")
+        gap = abs(plane_coord - face_coord)
+        if gap > max(gap_tol, tol_x):
+            notes.append(f"{plane} {bc_kind} skipped: the body's face is not on the mesh plane")
             continue
+        if gap > tol_x:
+            notes.append(f"{plane} {bc_kind}: the body's face is {gap:.3g} m from the mesh plane "
+                         f"(within {PLANE_GAP:g} cells): taken as on it")
         facets = dolfinx.mesh.locate_entities_boundary(mesh, fdim, face_marker(axis, side))
-        dofs = dolfinx.fem.locate_dofs_topological(V.sub(axis), fdim, facets)
-        if axis == 2 and np.intersect1d(dofs, prescribed_dofs).size:
-            dofs = np.setdiff1d(dofs, prescribed_dofs).astype(np.int32)
-            notes.append(f"{plane} roller: the prescribed top displacement takes precedence")
-        bcs.append(dolfinx.fem.dirichletbc(zero, dofs, V.sub(axis)))
+        for c in ((axis,) if bc_kind == "roller" else (0, 1, 2)):
+            dofs = dolfinx.fem.locate_dofs_topological(V.sub(c), fdim, facets)
+            if c == 2 and np.intersect1d(dofs, prescribed_dofs).size:
+                dofs = np.setdiff1d(dofs, prescribed_dofs).astype(np.int32)
+                notes.append(f"{plane} {bc_kind}: the prescribed top displacement takes precedence")
+            bcs.append(dolfinx.fem.dirichletbc(zero, dofs, V.sub(c)))
     for c, a in enumerate("xyz"):
         if bc_cfg.get(f"{a} dof", "free") == "fixed":
             cells = np.arange(mesh.topology.index_map(tdim).size_local
@@ -400,6 +420,8 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
     F_expr = dolfinx.fem.Expression(forms.deformation_gradient(u), pts)
     detJ = dolfinx.fem.Expression(abs(ufl.JacobianDeterminant(mesh)), pts).eval(owned_cells)
     dV = (detJ * wts[None, :]).ravel()  # reference volume per owned Gauss point
+    X_gauss = dolfinx.fem.Expression(ufl.SpatialCoordinate(mesh), pts).eval(owned_cells)
+    X_gauss = X_gauss.reshape(-1, 3)  # (cell, point, component) row-major, as dV
     I_all = np.broadcast_to(np.eye(3), (n_local_cells * npts, 3, 3)).copy()
 
     update = None
@@ -453,7 +475,7 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
         reaction=np.zeros((n_inc, 3)), top_centre_displacement=np.zeros((n_inc, 3)),
         sigma_zz_mean=np.zeros(n_inc), sigma_zz_min=np.zeros(n_inc), sigma_zz_max=np.zeros(n_inc),
         residuals=[], iterations=np.zeros(n_inc, dtype=int), volume=np.zeros(n_inc),
-        notes=notes, _sampler=sampler)
+        notes=notes, gauss_points=X_gauss, gauss_volume=dV, _sampler=sampler)
 
     for k in range(n_inc):
         t = (k + 1) / n_inc
@@ -495,6 +517,7 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
         result.sigma_zz_min[k] = comm.allreduce(float(szz.min()) if len(szz) else np.inf, op=MPI.MIN)
         result.sigma_zz_max[k] = comm.allreduce(float(szz.max()) if len(szz) else -np.inf, op=MPI.MAX)
         result.volume[k] = v_sum
+        result.sigma_zz_gauss.append(szz.copy())
         result.iterations[k] = its
         result.residuals.append(list(problem.history))
         result._displacements.append(u.x.array.copy())
