@@ -270,18 +270,29 @@ class StepSystem:
             slots = self._slots(anchor[starts], g.offsets)
             data += np.bincount(slots.ravel(), weights=Ke.ravel(), minlength=data.size)
 
-    def _contact_blocks(self, contact: ContactState) -> np.ndarray:
-        """(nc, 8, 8, 9) corner stiffness eps_N N_a N_b n n^T [a, b, (i, k)], zero for corners
-        not in contact."""
-        k = np.where(contact.active, self.corners.eps_N, 0.0)
-        nn = (k[:, None, None] * contact.normal[:, :, None] * contact.normal[:, None, :]).reshape(-1, 1, 1, 9)
-        N = self.corners.N
+    def _contact_blocks(self, contact: ContactState, sel: np.ndarray) -> np.ndarray:
+        """(n, 8, 8, 9) stiffness eps_N N_a N_b n n^T [a, b, (i, k)] of the corners ``sel``."""
+        nrm = contact.normal[sel]
+        nn = (self.corners.eps_N[sel, None, None] * nrm[:, :, None] * nrm[:, None, :]).reshape(-1, 1, 1, 9)
+        N = self.corners.N[sel]
         return N[:, :, None, None] * N[:, None, :, None] * nn
 
     def _contact_data(self, contact: ContactState) -> np.ndarray:
-        slots = self._slots(self._anchor_node(self.corner_anchor), stencil_offsets((1, 1, 1)))
-        return np.bincount(slots.ravel(), weights=self._contact_blocks(contact).ravel(),
-                           minlength=self.nnzb * 9)
+        """Contact stiffness on the step's pattern (nnzb * 9,): penetrating corners only, summed
+        per cell before the scatter, in chunks (bounded memory)."""
+        data = np.zeros(self.nnzb * 9)
+        active = np.flatnonzero(contact.active)
+        active = active[np.argsort(self.corners.cell[active], kind="stable")]
+        offsets = stencil_offsets((1, 1, 1))
+        for lo in range(0, active.size, CHUNK):
+            sel = active[lo:lo + CHUNK]
+            Ke = self._contact_blocks(contact, sel).reshape(sel.size, -1)
+            anchor = self._anchor_node(self.corner_anchor[sel])
+            starts = np.flatnonzero(np.r_[True, anchor[1:] != anchor[:-1]])
+            Ke = np.add.reduceat(Ke, starts, axis=0)
+            data += np.bincount(self._slots(anchor[starts], offsets).ravel(), weights=Ke.ravel(),
+                                minlength=data.size)
+        return data
 
     def contact_tangent(self, contact: ContactState):
         """The contact part of the tangent alone, as a PETSc matrix (for checks)."""

@@ -55,8 +55,10 @@ def _axis_segments(grid: StructuredGrid, centre: np.ndarray, half: np.ndarray, a
     lo = np.clip(lo_raw, o, o + n * h)
     hi = np.clip(hi_raw, o, o + n * h)
     clipped = (lo > lo_raw + 1e-8 * h) | (hi < hi_raw - 1e-8 * h)  # beyond round-off
-    first = np.clip(np.floor((lo - o) / h).astype(np.int64), 0, n - 1)
-    last = np.clip(np.ceil((hi - o) / h).astype(np.int64) - 1, 0, n - 1)
+    # a domain edge within round-off of a cell face is on it: no sliver piece, no wider stencil
+    snap = 1e-9
+    first = np.clip(np.floor((lo - o) / h + snap).astype(np.int64), 0, n - 1)
+    last = np.clip(np.ceil((hi - o) / h - snap).astype(np.int64) - 1, 0, n - 1)
     last = np.maximum(last, first)
     m = int(np.max(last - first)) + 1 if centre.size else 1
     cells = first[:, None] + np.arange(m)[None, :]
