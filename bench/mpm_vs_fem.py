@@ -68,7 +68,7 @@ def problem(folder: Path, n: int, solver: str) -> Path:
 def mpm_iteration(path: Path, solver_kind: str, memory: bool = False) -> dict:
     """Time one Newton iteration of mpmx (step set-up included) on the problem in ``path``."""
     from mpmx.config import load_config
-    from mpmx.fem import LinearSolver
+    from mpmx.fem import DistributedSystem, LinearSolver
     from mpmx.log import RunLog
     from mpmx.simulation import build_model, setup_step, update_points
 
@@ -84,8 +84,10 @@ def mpm_iteration(path: Path, solver_kind: str, memory: bool = False) -> dict:
     system = setup.system
     du = np.zeros(system.num_dofs)
     r, _, _, K, trial, contact = system.evaluate(du)
+    bg = system.bg
+    dist = DistributedSystem(MPI.COMM_WORLD, system.touched_blocks, bg.num_blocks, bg.block_range)
     with timer("solve"):
-        du = solver.solve(K, -r, setup.fixed)
+        du = dist.to_local(solver.solve(K, dist.to_global(-r), setup.fixed))
     K.destroy()
     with timer("update"):
         update_points(model, system, du, trial)

@@ -112,22 +112,28 @@ class LinearSolver:
     only), ``"cg-gamg"`` (conjugate gradients with smoothed-aggregation AMG, for large problems
     with a symmetric tangent: elastic, frictionless), ``"auto"``: a direct solver (MUMPS if PETSc
     has it, else superlu_dist in parallel and PETSc LU in serial) up to ``AUTO_DIRECT_MAX_DOFS``
-    dofs, where 3D LU fill-in and time are still affordable, CG + GAMG beyond.
+    dofs, CG + GAMG beyond (measured on a 24^3-cell cube, 46,875 dofs: MUMPS 19 s, CG + GAMG
+    2.4 s per solve); should CG fail to converge, that solve is redone by the direct solver.
     """
 
-    AUTO_DIRECT_MAX_DOFS = 300_000
+    AUTO_DIRECT_MAX_DOFS = 30_000
 
     def __init__(self, comm: MPI.Comm, kind: str = "auto", num_dofs: int = 0):
         self.comm = comm
+        self.fallback = None
         if kind == "auto":
+            direct = "mumps" if PETSc.Sys.hasExternalPackage("mumps") else (
+                "superlu_dist" if comm.size > 1 else "petsc-lu")
             if num_dofs > self.AUTO_DIRECT_MAX_DOFS:
-                kind = "cg-gamg"
-            elif PETSc.Sys.hasExternalPackage("mumps"):
-                kind = "mumps"
+                kind, self.fallback = "cg-gamg", direct
             else:
-                kind = "superlu_dist" if comm.size > 1 else "petsc-lu"
+                kind = direct
         self.kind = kind
-        self.ksp = PETSc.KSP().create(comm)
+        self._configure(kind)
+
+    def _configure(self, kind: str) -> None:
+        self.kind = kind
+        self.ksp = PETSc.KSP().create(self.comm)
         if kind == "cg-gamg":
             self.ksp.setType("cg")
             self.ksp.getPC().setType("gamg")
@@ -155,6 +161,12 @@ class LinearSolver:
         self.ksp.setOperators(A)
         self.ksp.solve(rhs, x)
         reason = self.ksp.getConvergedReason()
+        if reason < 0 and self.fallback is not None:  # auto: redo with the direct solver
+            self._configure(self.fallback)
+            self.fallback = None
+            self.ksp.setOperators(A)
+            self.ksp.solve(rhs, x)
+            reason = self.ksp.getConvergedReason()
         if converted:
             A.destroy()
         if reason < 0:
