@@ -56,7 +56,18 @@ def compare(input_path, output_dir=None, quiet: bool = False, n_cells=None, *,
     :class:`mpmx.errors.InputError` on bad input and :class:`mpmx.errors.SolverError` when a
     solver fails. See :mod:`mpmx.compare`.
     """
-    from mpmx.compare import compare as _compare
+    import sys
 
-    return _compare(input_path, output_dir=output_dir, quiet=quiet, n_cells=n_cells,
-                    probe_depth=probe_depth, comm=comm)
+    return sys.modules["mpmx.compare"].compare(input_path, output_dir=output_dir, quiet=quiet,
+                                               n_cells=n_cells, probe_depth=probe_depth, comm=comm)
+
+
+# ``mpmx.compare`` is both this function and the submodule mpmx/compare.py: load the submodule
+# now (light: numpy only), which binds the name to the module, then bind it back to the function.
+# Later imports of the submodule find it loaded and leave the name alone.
+_compare_function = compare
+import importlib as _importlib  # noqa: E402
+
+_importlib.import_module("mpmx.compare")
+compare = _compare_function
+del _compare_function, _importlib
