@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from mpmx.contact.penalty import ContactCorners, ContactState, narrow_phase
 from mpmx.contact.rigid import RigidBody
@@ -36,6 +37,17 @@ OFFSET_RANGE = 2
 WIDTH = 2 * OFFSET_RANGE + 1
 CODES = WIDTH**3
 CENTRE = CODES // 2
+
+
+def sum_runs(values: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sum the rows of ``values`` (m, k) over runs of equal consecutive ``keys`` (m,): returns
+    the first key of each run and the sums (runs, k). A 0/1 sparse matrix product, several
+    times faster than ``np.add.reduceat`` along axis 0."""
+    new_run = np.r_[True, keys[1:] != keys[:-1]]
+    run = np.cumsum(new_run) - 1
+    m = keys.size
+    S = sp.csr_matrix((np.ones(m), (run, np.arange(m))), shape=(int(run[-1]) + 1 if m else 0, m))
+    return keys[new_run], S @ values
 
 
 def offset_code(d: np.ndarray) -> np.ndarray:
@@ -264,10 +276,8 @@ class StepSystem:
             T = (gradx @ a_jlik).reshape(m, s, 3, 9)  # [p, s, l, (i, k)]
             Ke = (gradx[:, None] @ T).reshape(m, -1)  # [p, (s, t, i, k)]
             # sum the matrices of GIMPs sharing a stencil (sorted by anchor), then scatter
-            anchor = self._anchor_node(g.anchor[sl])
-            starts = np.flatnonzero(np.r_[True, anchor[1:] != anchor[:-1]])
-            Ke = np.add.reduceat(Ke, starts, axis=0)
-            slots = self._slots(anchor[starts], g.offsets)
+            anchor, Ke = sum_runs(Ke, self._anchor_node(g.anchor[sl]))
+            slots = self._slots(anchor, g.offsets)
             data += np.bincount(slots.ravel(), weights=Ke.ravel(), minlength=data.size)
 
     def _contact_blocks(self, contact: ContactState, sel: np.ndarray) -> np.ndarray:
@@ -287,10 +297,8 @@ class StepSystem:
         for lo in range(0, active.size, CHUNK):
             sel = active[lo:lo + CHUNK]
             Ke = self._contact_blocks(contact, sel).reshape(sel.size, -1)
-            anchor = self._anchor_node(self.corner_anchor[sel])
-            starts = np.flatnonzero(np.r_[True, anchor[1:] != anchor[:-1]])
-            Ke = np.add.reduceat(Ke, starts, axis=0)
-            data += np.bincount(self._slots(anchor[starts], offsets).ravel(), weights=Ke.ravel(),
+            anchor, Ke = sum_runs(Ke, self._anchor_node(self.corner_anchor[sel]))
+            data += np.bincount(self._slots(anchor, offsets).ravel(), weights=Ke.ravel(),
                                 minlength=data.size)
         return data
 
