@@ -40,4 +40,4 @@ test: setup
 	$(PY) -m pytest -q
 
 clean:
-	rm -rf examples/*/output .pytest_cache
+	rm -rf examples/*/output examples/*/compare .pytest_cache

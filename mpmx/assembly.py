@@ -111,7 +111,8 @@ class StepSystem:
 
     def __init__(self, state: GimpState, materials, basis: GimpBasis, background,
                  ghost, corners: ContactCorners | None, body: RigidBody | None,
-                 timer: Timer | None = None, body_force: np.ndarray | None = None):
+                 timer: Timer | None = None, body_force: np.ndarray | None = None,
+                 point_forces=None):
         self.state = state
         self.materials = materials
         self.basis = basis
@@ -128,12 +129,24 @@ class StepSystem:
         self.group_dofs = [self.local_dofs(g.nodes) for g in basis.groups]  # (n, s, 3)
         if self.corners is not None:
             self.corner_dofs = self.local_dofs(self.corners.nodes)  # (nc, 8, 3)
-        # dead body force (gravity): f_v = sum_p m_p g S_vp, fixed during the step
+        # dead loads, fixed during the step: gravity f_v = sum_p m_p g S_vp, and forces at points
+        # of GIMP domains (traction), spread with the Q1 basis of the GIMP's stencil nodes
         self.f_body = np.zeros(self.num_dofs)
-        if body_force is not None:
-            for g, dofs in zip(basis.groups, self.group_dofs):
+        for g, dofs in zip(basis.groups, self.group_dofs):
+            if body_force is not None:
                 self.f_body += np.bincount(dofs.ravel(), minlength=self.num_dofs,
                                            weights=(g.S[:, :, None] * body_force[g.gimps][:, None, :]).ravel())
+            if point_forces is not None:
+                gimp, x, f = point_forces
+                where = np.full(state.size, -1)
+                where[g.gimps] = np.arange(g.size)
+                row = where[gimp]
+                k = row >= 0
+                if k.any():
+                    X = self.grid.origin + self.grid.node_ijk(g.nodes[row[k]]) * self.grid.h  # (k, s, 3)
+                    N = np.prod(np.clip(1.0 - np.abs(x[k][:, None, :] - X) / self.grid.h, 0.0, None), axis=2)
+                    self.f_body += np.bincount(dofs[row[k]].ravel(), minlength=self.num_dofs,
+                                               weights=(N[:, :, None] * f[k][:, None, :]).ravel())
 
     def local_dofs(self, nodes: np.ndarray) -> np.ndarray:
         """(..., 3) local dofs of structured ``nodes`` (...)."""

@@ -54,7 +54,10 @@ def _axis_segments(grid: StructuredGrid, centre: np.ndarray, half: np.ndarray, a
     lo_raw, hi_raw = centre - half, centre + half
     lo = np.clip(lo_raw, o, o + n * h)
     hi = np.clip(hi_raw, o, o + n * h)
-    clipped = (lo > lo_raw + 1e-8 * h) | (hi < hi_raw - 1e-8 * h)  # beyond round-off
+    # A domain may overshoot the mesh a little (a GIMP rotating at a clamped face: l = l0 diag(U)
+    # grows faster than its centre moves); it is clipped. Beyond a quarter of its half-width
+    # the GIMP has really left the mesh.
+    clipped = (lo > lo_raw + 0.25 * half) | (hi < hi_raw - 0.25 * half)
     # a domain edge within round-off of a cell face is on it: no sliver piece, no wider stencil
     snap = 1e-9
     first = np.clip(np.floor((lo - o) / h + snap).astype(np.int64), 0, n - 1)

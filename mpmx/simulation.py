@@ -48,6 +48,7 @@ class Model:
     ghost_value: float  # [Pa]
     gravity: np.ndarray  # (3,) [m/s^2], ramped with the pseudo-time
     density: np.ndarray  # (n_materials,) [kg/m^3]
+    traction: tuple | None = None  # (axis, side, coordinate of the body's face, (3,) Pa) or None
     timer: Timer = field(default_factory=Timer)  # seconds per phase, for the log and bench/
 
 
@@ -73,6 +74,15 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
                  for lay in layers]
     density = np.array([float(lay["assigned material properties"].get("density", 0.0)) for lay in layers])
     gravity = np.array([config["Solver"][f"gravity {a}"] for a in "xyz"], dtype=float)
+    traction = None
+    plane = config["Solver"].get("traction plane", "none")
+    if plane != "none":
+        from mpmx.fem.background import PLANES
+
+        axis, side = PLANES[plane]
+        face = state.X0[:, axis] + (1 if side else -1) * state.l0[:, axis]
+        coord = float(face.max() if side else face.min())  # the whole body is still on every rank
+        traction = (axis, side, coord, np.array([config["Solver"][f"traction {a}"] for a in "xyz"]))
 
     background = Background(grid, comm)
     # each GIMP belongs to the rank owning the cell that holds its centre
@@ -90,7 +100,7 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     ghost_value = config["Solver"]["ghost factor"] * min(m.E for m in materials)
     return Model(config=config, grid=grid, background=background, state=state,
                  materials=materials, body=body, bc_dofs=bc_dofs, penalty_factor=pf,
-                 ghost_value=ghost_value, gravity=gravity, density=density)
+                 ghost_value=ghost_value, gravity=gravity, density=density, traction=traction)
 
 
 def boundary_dofs(bcs: dict, background) -> np.ndarray:
@@ -209,6 +219,31 @@ def contact_search(model: Model, t_end: float, dt: float):
     return broad_phase(model.grid, model.state.x, model.state.l, eps_N(model, model.state), body, margin)
 
 
+def traction_forces(model: Model, t_end: float):
+    """A uniform nominal traction t on the body's face: for each GIMP whose initial domain face
+    lies on it, t A_0 / 4 at each of the 4 corners of its current face (the trapezoidal rule,
+    exact for the bilinear basis on the face). Returns (GIMP index, points, forces) or None."""
+    if model.traction is None:
+        return None
+    axis, side, coord, t = model.traction
+    st = model.state
+    sgn = 1.0 if side else -1.0
+    on = np.flatnonzero(np.abs(st.X0[:, axis] + sgn * st.l0[:, axis] - coord) <= 1e-9 * model.grid.h)
+    a, b = [d for d in range(3) if d != axis]
+    area0 = 4.0 * st.l0[on, a] * st.l0[on, b]
+    corners = []
+    for sa in (-1.0, 1.0):
+        for sb in (-1.0, 1.0):
+            x = st.x[on].copy()
+            x[:, axis] += sgn * st.l[on, axis]
+            x[:, a] += sa * st.l[on, a]
+            x[:, b] += sb * st.l[on, b]
+            corners.append(x)
+    points = np.concatenate(corners)
+    forces = np.tile(t_end * area0[:, None] / 4.0 * t[None, :], (4, 1))
+    return np.tile(on, 4), points, forces
+
+
 def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
     bg, timer = model.background, model.timer
     with timer("locate"):
@@ -227,7 +262,8 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
         mass = model.density[model.state.material] * model.state.v0
         body_force = t_end * mass[:, None] * model.gravity[None, :]
     system = StepSystem(model.state, model.materials, basis, bg, ghost, corners, model.body,
-                        timer=timer, body_force=body_force)
+                        timer=timer, body_force=body_force,
+                        point_forces=traction_forces(model, t_end))
     log.contact_sparse()
     with timer("bcs"):  # nodes that no GIMP supports are fixed for the step
         grid = model.grid

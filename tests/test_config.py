@@ -69,7 +69,7 @@ def test_tutorial_loads_and_defaults_are_filled(tmp_path: Path, tutorial: dict) 
     solver = config["Solver"]
     assert solver["number of increments"] == 20
     assert (solver["tolerance"], solver["max iterations"], solver["ghost factor"],
-            solver["linear solver"], solver["max increment cuts"]) == (1e-9, 20, 1.0, "auto", 8)
+            solver["linear solver"], solver["max increment cuts"]) == (1e-9, 20, 0.01, "auto", 8)
     output = config["Output Data"]
     assert output["text data"] == "contact cube"
     assert output["output directory"] == str(tmp_path / "output")

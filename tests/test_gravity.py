@@ -39,3 +39,23 @@ def test_column_under_self_weight(tmp_path):
     # the base carries the whole weight: mean sigma_zz over the column is -rho g L / 2
     st = res.state
     assert np.sum(st.v * st.sigma[:, 2, 2]) / np.sum(st.v) == pytest.approx(-RHO * G * L / 2, rel=1e-3)
+
+
+def test_uniform_traction_on_a_named_plane(tmp_path):
+    """A 1e5 Pa nominal pressure on the top face of a confined column: sigma_zz = -1e5 Pa
+    everywhere (the area does not change), and the FEM twin agrees."""
+    from mpmx.fem.reference import solve_reference
+
+    def edit(d):
+        column(0.1)(d)
+        d["Material"]["layers"][0]["assigned material properties"] = {"E": 1e7, "nu": 0.3}
+        d["Solver"].update({"load type": "traction", "gravity z": 0.0, "traction plane": "pos z-plane",
+                            "traction z": -1e5, "number of increments": 2})
+    path = write_input(tmp_path, edit)
+    res = mpmx.run(path, quiet=True)
+    szz = res.state.sigma[:, 2, 2]
+    assert np.allclose(szz, -1e5, rtol=1e-8)
+    fem = solve_reference(path)
+    assert fem.sigma_zz_mean[-1] == pytest.approx(-1e5, rel=1e-8)
+    top = res.final_height
+    assert top < L  # compressed

@@ -193,17 +193,27 @@ SCHEMA: dict[str, Key] = {
     "Solver": block("The load stepping and the Newton-Raphson iterations.", {
         "solve type": choice("Only quasi-static analysis for now.", ("static",)),
         "load type": choice("What drives the problem: the rigid body's prescribed displacement, "
-                            "or gravity alone (both are ramped with the pseudo-time).",
-                            ("rigid body displacement", "gravity")),
+                            "gravity or a traction (all are ramped with the pseudo-time and may "
+                            "act together).",
+                            ("rigid body displacement", "gravity", "traction")),
         **_xyz(lambda a: number(f"Gravitational acceleration along {a}, a dead load rho g "
                                 "ramped with the pseudo-time.", 0.0, unit="m/s^2"), "gravity"),
+        "traction plane": choice("Face of the body (its initial extreme on that side) loaded by "
+                                 "the uniform traction below; `none`: no traction.",
+                                 FACES + ("none",), "none"),
+        **_xyz(lambda a: number(f"Uniform nominal traction along {a} on the `traction plane` face, "
+                                "a dead load ramped with the pseudo-time.", 0.0, unit="Pa"),
+               "traction"),
         "number of increments": integer("Load increments over the run (pseudo-time step "
                                         "1 / number).", ge=1, le=MAX_INCREMENTS),
         "tolerance": number("Newton converges when |residual| / |reference force| falls "
                             "below this.", 1e-9, gt=0),
         "max iterations": integer("Newton iterations allowed per increment before it is cut.",
                                   20, ge=1, le=1000),
-        "ghost factor": number("Ghost penalty gamma = factor * E; 0 switches it off.", 1.0, ge=0),
+        "ghost factor": number("Ghost penalty: face stiffness factor * E * h / 3 on the faces of "
+                               "partially filled cells; 0 switches it off. 0.01 keeps the "
+                               "Newton matrix conditioned for any fill fraction without "
+                               "stiffening bending (see the README).", 0.01, ge=0),
         "linear solver": choice("Linear solver for the Newton systems; `auto` picks a direct "
                                 "solver that is available.",
                                 ("auto", "mumps", "superlu_dist", "petsc-lu", "cg-gamg"), "auto"),

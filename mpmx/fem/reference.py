@@ -295,6 +295,9 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
         from mpmx.config import load_config
 
         config = load_config(config)
+    solver_block = config.get("Solver", {})
+    if traction is None and solver_block.get("traction plane", "none") != "none":
+        traction = (solver_block["traction plane"], tuple(solver_block[f"traction {a}"] for a in "xyz"))
     notes: list[str] = []
     mesh_cfg = config["Mesh"]
     dist = config["Initial GIMP distribution"]
