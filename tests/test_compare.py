@@ -163,7 +163,8 @@ def test_cantilever_deflects_10_to_20_percent(beam):
     fine, _ = beam
     assert fine.probe.name == "tip" and fine.probe.axis == 0 and fine.probe.side == 1
     assert len(fine.probe.gimps) == 4 * 8 * 8
-    assert any("neg x-plane fixed" in n for n in fine.fem.notes)  # clamped in the twin too
+    root = fine.fem.sample(np.array([[1e-9, 0.05, 0.05]]))[0]
+    assert np.abs(root).max() < 1e-6  # clamped in the twin too
     tip = fine.fem.sample(np.array([[1.0, 0.05, 0.05]]))[0]
     assert 0.10 < -tip[2] < 0.20  # large deflection: 13 % of the length
     assert tip[0] < -0.005  # and the tip moves back (shortening)
