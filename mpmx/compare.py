@@ -332,22 +332,11 @@ def compare(input_path, output_dir=None, quiet: bool = False, n_cells=None, *,
     mpm_config = dict(config)
     mpm_config["Output Data"] = out
 
-    from mpmx.errors import SolverError
+    from mpmx.errors import collective_errors
 
-    try:
+    with collective_errors(comm):
         run = simulate(mpm_config, output_dir=mpm_dir, quiet=quiet, comm=comm)
         fem = solve_reference(config, n_cells=n_cells, comm=comm)
-    except (InputError, SolverError, KeyboardInterrupt):
-        raise  # reached by every rank together
-    except BaseException:
-        if comm.size > 1:  # an error on one rank would leave the others waiting forever
-            import sys
-            import traceback
-
-            traceback.print_exc()
-            sys.stderr.flush()
-            comm.Abort(1)
-        raise
 
     notes = list(fem.notes)
     states = _mpm_states(run)

@@ -23,19 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpmx.materials.elastic import IsotropicElastic
+
 
 @dataclass(frozen=True)
-class Hencky:
+class Hencky(IsotropicElastic):
     """Isotropic Hencky elasticity: Young's modulus ``E`` [Pa], Poisson's ratio ``nu``."""
-
-    E: float
-    nu: float
-
-    @property
-    def lame(self) -> tuple[float, float]:
-        lam = self.E * self.nu / ((1.0 + self.nu) * (1.0 - 2.0 * self.nu))
-        mu = self.E / (2.0 * (1.0 + self.nu))
-        return lam, mu
 
     def principal_stiffness(self) -> np.ndarray:
         """(3, 3) d tau_a / d eps_b in principal space."""

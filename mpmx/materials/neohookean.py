@@ -32,20 +32,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpmx.materials.elastic import IsotropicElastic
+
 
 @dataclass(frozen=True)
-class NeoHookean:
+class NeoHookean(IsotropicElastic):
     """Compressible neo-Hookean elasticity: Young's modulus ``E`` [Pa], Poisson's ratio ``nu``
     (through the Lame constants of linear elasticity, as :class:`~mpmx.materials.hencky.Hencky`)."""
-
-    E: float
-    nu: float
-
-    @property
-    def lame(self) -> tuple[float, float]:
-        lam = self.E * self.nu / ((1.0 + self.nu) * (1.0 - 2.0 * self.nu))
-        mu = self.E / (2.0 * (1.0 + self.nu))
-        return lam, mu
 
 
 _I3 = np.eye(3)
