@@ -463,6 +463,7 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
         t = t_end
         force = res.contact.total_force if res.contact is not None else np.zeros(3)
         history.append(IncrementRecord(increment, t, dt, res.errors, cuts, comm.allreduce(force)))
+        writer.rigid_body_row(history[-1])
         last = t >= 1.0 - 1e-12
         with model.timer("output"):
             du_all = res.dist.gather(res.du)

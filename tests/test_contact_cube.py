@@ -93,3 +93,25 @@ def test_summary_rows_append(tmp_path):
     mpmx.run(path, quiet=True)
     rows = list(csv.reader(open(tmp_path / "output" / "cube_summary.csv")))
     assert len(rows) == 3 and rows[0][0] == "pen_factor" and rows[1] == rows[2]
+
+
+def test_gimp_tables_and_rigid_body_reaction(tmp_path):
+    """mpData_<n>.csv holds one row per GIMP; rigid_body.csv the reaction per increment, which
+    equals the mean stress times the loaded area."""
+    path = write_input(tmp_path, lambda d: (d["Output Data"].update({"csv data": "yes"}),
+                                            d["Solver"].update({"number of increments": 4})))
+    res = mpmx.run(path, quiet=True)
+    out = res.output_dir
+    table = np.genfromtxt(out / "mpData_4.csv", delimiter=",", names=True)
+    assert len(table) == 64
+    st = res.state
+    assert np.array_equal(table["id"], st.gid) and np.array_equal(table["sigma_zz"], st.sigma[:, 2, 2])
+    assert np.allclose(table["uz"], st.x[:, 2] - st.X0[:, 2], rtol=0, atol=1e-15)
+    # the elastic log strain of the Hencky model: eps_zz = ln(stretch), eps_xx = 0
+    assert np.allclose(table["eps_e_zz"], np.log(st.F[:, 2, 2]), atol=1e-12)
+    assert np.allclose(table["eps_e_xx"], 0.0, atol=1e-12)
+    rb = np.genfromtxt(out / "rigid_body.csv", delimiter=",", names=True)
+    assert rb["increment"].tolist() == [1, 2, 3, 4]
+    assert rb["displacement_z"][-1] == pytest.approx(-0.2)
+    # the rigid body is pushed back up by sigma_zz times the 0.8 x 0.8 m top face
+    assert rb["force_z"][-1] == pytest.approx(-res.avg_stress_zz * 0.64, rel=1e-6)

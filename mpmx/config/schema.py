@@ -224,6 +224,9 @@ SCHEMA: dict[str, Key] = {
     "Output Data": block("What is written, and where.", {
         "vtu data": choice("Write the GIMPs and the mesh as VTU files.", YES_NO, "yes"),
         "vtk data": choice("Write the rigid body as VTK files.", YES_NO, "yes"),
+        "csv data": choice("Write `mpData_<n>.csv`, one row per GIMP (id, initial and current "
+                           "position, displacement, Cauchy stress, elastic log strain, volume, "
+                           "plastic strain, layer), with the VTU files.", YES_NO, "no"),
         "text data": choice("`contact cube` appends a row to cube_summary.csv.",
                             ("contact cube", "none"), "none"),
         "output directory": path("Folder for the results, relative to the input file's folder.",

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from mpmx.output.atomic import atomic_path
 
-__all__ = ["append_csv_row", "write_csv", "format_value", "read_csv_header"]
+__all__ = ["append_csv_row", "write_csv", "write_array_csv", "format_value", "read_csv_header"]
 
 Value = float | int | str
 
@@ -65,6 +65,16 @@ def write_csv(path: Path | str, header: Sequence[str], rows: Iterable[Sequence[V
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as f:
             f.write(text)
+
+
+def write_array_csv(path: Path | str, header: Sequence[str], table) -> None:
+    """Write a numeric table (rows, len(header)) atomically with full precision (``%.17g``):
+    numpy formats it, for tables of many GIMPs."""
+    import numpy as np
+
+    table = np.asarray(table, dtype=float)
+    with atomic_path(Path(path)) as tmp:
+        np.savetxt(tmp, table, delimiter=",", fmt="%.17g", header=",".join(header), comments="")
 
 
 def append_csv_row(path: Path | str, header: Sequence[str], row: Sequence[Value]) -> None:

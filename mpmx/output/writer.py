@@ -16,8 +16,30 @@ from pathlib import Path
 
 import numpy as np
 
-from mpmx.output.tables import append_csv_row
+from mpmx.output.tables import append_csv_row, write_array_csv
 from mpmx.output.vtk import PVDCollection, write_background_mesh, write_gimps, write_rigid_body
+
+
+#: columns of mpData_<n>.csv, one row per GIMP (for pandas)
+GIMP_COLUMNS = (["id", "X0", "Y0", "Z0", "x", "y", "z", "ux", "uy", "uz"]
+                + [f"sigma_{c}" for c in ("xx", "yy", "zz", "xy", "yz", "xz")]
+                + [f"eps_e_{c}" for c in ("xx", "yy", "zz", "xy", "yz", "xz")]
+                + ["volume", "plastic_strain", "layer"])
+RIGID_BODY_COLUMNS = ["increment", "time", "displacement_x", "displacement_y", "displacement_z",
+                      "force_x", "force_y", "force_z"]
+_VOIGT = ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))
+
+
+def gimp_rows(st) -> np.ndarray:
+    """(N, 27) table of GIMP values: ids, positions, displacement, Cauchy stress, elastic
+    logarithmic strain 1/2 ln b_e, volume, plastic strain (0: elastic models), layer."""
+    w, Q = np.linalg.eigh(st.be)
+    eps = (Q * (0.5 * np.log(w))[:, None, :]) @ Q.transpose(0, 2, 1)
+    cols = [st.gid[:, None].astype(float), st.X0, st.x, st.x - st.X0,
+            np.stack([st.sigma[:, i, j] for i, j in _VOIGT], axis=1),
+            np.stack([eps[:, i, j] for i, j in _VOIGT], axis=1),
+            st.v[:, None], np.zeros((st.size, 1)), st.material[:, None].astype(float)]
+    return np.concatenate(cols, axis=1)
 
 
 class OutputWriter:
@@ -28,7 +50,8 @@ class OutputWriter:
         self.vtu = output_cfg.get("vtu data", "yes") == "yes"
         self.vtk = output_cfg.get("vtk data", "yes") == "yes" and model.body is not None
         self.every = int(output_cfg.get("output every", 1))
-        self.files: dict[str, list[Path]] = {"Octree": [], "mpDataV": [], "rbData": []}
+        self.csv = output_cfg.get("csv data", "no") == "yes"
+        self.files: dict[str, list[Path]] = {"Octree": [], "mpDataV": [], "rbData": [], "mpData": []}
         self._series: dict[str, PVDCollection] = {}
         self._mesh = model.background.structured_mesh() if self.vtu else None
 
@@ -48,16 +71,19 @@ class OutputWriter:
 
         Collective: every rank calls it; the GIMPs are gathered and rank 0 writes. ``du`` is the
         converged global increment on rank 0 (dof order; None for the initial state)."""
-        if not (self.vtu or self.vtk) or (n % self.every != 0 and not last):
+        if not (self.vtu or self.vtk or self.csv) or (n % self.every != 0 and not last):
             return
         from mpmx.simulation import gather_state, global_fill
 
         model = self.model
-        st = gather_state(model) if self.vtu else None
+        st = gather_state(model) if (self.vtu or self.csv) else None
         fill = global_fill(model) if self.vtu else None
         if model.background.comm.rank != 0:
             return
         log.storage_start()
+        if self.csv:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            write_array_csv(self._record("mpData", n, time, ".csv"), GIMP_COLUMNS, gimp_rows(st))
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if self.vtu:
             points, cells = self._mesh
@@ -93,6 +119,21 @@ class OutputWriter:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             for name, entries in state["series"].items():
                 self._series[name] = PVDCollection(self.out_dir / f"{name}.pvd", entries)
+
+    def rigid_body_row(self, record) -> None:
+        """Append increment, time, displacement and force on the rigid body to rigid_body.csv
+        (rank 0; the force is minus the contact force on the deformable body)."""
+        body = self.model.body
+        if body is None or self.model.background.comm.rank != 0:
+            return
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        path = self.out_dir / "rigid_body.csv"
+        if record.increment == 1 and path.exists():
+            path.unlink()  # a new run starts a new table
+        append_csv_row(path, RIGID_BODY_COLUMNS, [record.increment, record.time,
+                                                  *map(float, body.translation),
+                                                  *map(float, -record.contact_force)])
+        self.files["rigid_body"] = [path]
 
     def finish(self, result) -> None:
         """End of run: the summary row for ``"text data": "contact cube"`` (rank 0)."""
