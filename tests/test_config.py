@@ -91,7 +91,7 @@ def test_absent_optional_blocks(tmp_path: Path, tutorial: dict) -> None:
     config = load_config(write_case(tmp_path, tutorial, stl=False))
     assert config["Rigid body"] is None
     assert set(config["Boundary conditions"].values()) == {"free"}
-    assert config["Output Data"] == {"vtu data": "yes", "vtk data": "yes", "text data": "none",
+    assert config["Output Data"] == {"vtu data": "yes", "vtk data": "yes", "csv data": "no", "text data": "none",
                                      "output directory": str(tmp_path / "output"),
                                      "output every": 1, "checkpoint every": 0}
 
