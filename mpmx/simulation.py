@@ -25,7 +25,7 @@ from mpmx.errors import InputError, SolverError
 from mpmx.gimp import cell_fill_fraction, gimp_basis, gimps_per_cell, isolated_gimps, split_gimps
 from mpmx.grid import StructuredGrid
 from mpmx.log import RunLog
-from mpmx.materials import MODELS
+from mpmx.materials import from_layer
 from mpmx.points import GimpState, fill_block, pack, take, unpack
 from mpmx.timing import Timer
 
@@ -69,9 +69,7 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     layers = config["Material"]["layers"]
     if len(layers) != 1:
         raise InputError("Material.layers: only one layer is supported so far")
-    materials = [MODELS[lay.get("type", "Elastic")](E=float(lay["assigned material properties"]["E"]),
-                                                    nu=float(lay["assigned material properties"]["nu"]))
-                 for lay in layers]
+    materials = [from_layer(lay, f"Material.layers[{i}]") for i, lay in enumerate(layers)]
     density = np.array([float(lay["assigned material properties"].get("density", 0.0)) for lay in layers])
     gravity = np.array([config["Solver"][f"gravity {a}"] for a in "xyz"], dtype=float)
     traction = None

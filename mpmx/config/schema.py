@@ -170,14 +170,19 @@ SCHEMA: dict[str, Key] = {
         "layers": list_of("The material layers.", block("One material layer.", {
             "type": choice("Constitutive model: `Elastic` (or `Hencky`) is Hencky "
                            "hyperelasticity, `NeoHookean` compressible neo-Hookean "
-                           "(psi = mu/2 (I1 - 3) - mu ln J + lambda/2 (ln J)^2).",
-                           ("Elastic", "Hencky", "NeoHookean")),
+                           "(psi = mu/2 (I1 - 3) - mu ln J + lambda/2 (ln J)^2), `VonMises` "
+                           "Hencky elasticity with a perfectly plastic von Mises surface "
+                           "(needs `yield stress`).",
+                           ("Elastic", "Hencky", "NeoHookean", "VonMises")),
             "empirical data": text("A free label for the layer.", ""),
             "assigned material properties": block("The parameters of the model.", {
                 "E": number("Young's modulus.", unit="Pa", gt=0),
                 "nu": number("Poisson's ratio.", gt=-1, lt=0.5),
                 "density": number("Mass density, for the weight under `gravity`.", 0.0,
                                   unit="kg/m^3", ge=0),
+                "yield stress": number("von Mises yield stress q = sqrt(3 J2) of the Kirchhoff "
+                                       "stress (`VonMises` only, where it must be > 0; sqrt(3) "
+                                       "s_u for an undrained strength s_u).", 0.0, unit="Pa", ge=0),
             }),
         })),
     }),

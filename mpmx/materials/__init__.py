@@ -2,11 +2,28 @@
 ``(be, tau, sigma, A)`` with A = d tau / d grad_x du (see :mod:`mpmx.materials.hencky`)."""
 from mpmx.materials.hencky import Hencky, hencky_update  # noqa: F401
 from mpmx.materials.neohookean import NeoHookean, neohookean_update  # noqa: F401
+from mpmx.materials.von_mises import VonMises, von_mises_update  # noqa: F401
 
 #: input ``"type"`` of a layer -> model class
-MODELS = {"Elastic": Hencky, "Hencky": Hencky, "NeoHookean": NeoHookean}
+MODELS = {"Elastic": Hencky, "Hencky": Hencky, "NeoHookean": NeoHookean, "VonMises": VonMises}
 #: model class -> its stress update kernel
-KERNELS = {Hencky: hencky_update, NeoHookean: neohookean_update}
+KERNELS = {Hencky: hencky_update, NeoHookean: neohookean_update, VonMises: von_mises_update}
+
+
+def from_layer(layer: dict, where: str = "Material.layers[0]"):
+    """The model of one input layer (its ``"type"`` and ``"assigned material properties"``)."""
+    from mpmx.errors import InputError
+
+    props = layer["assigned material properties"]
+    kind = layer.get("type", "Elastic")
+    cls = MODELS[kind]
+    if cls is VonMises:
+        if not props.get("yield stress", 0.0) > 0.0:
+            raise InputError(f"{where}.assigned material properties.yield stress: required for "
+                             "\"type\": \"VonMises\" (a number > 0, Pa)")
+        return VonMises(E=float(props["E"]), nu=float(props["nu"]),
+                        yield_stress=float(props["yield stress"]))
+    return cls(E=float(props["E"]), nu=float(props["nu"]))
 
 
 def update(model, dF, be_n, J, tangent: bool = True):
