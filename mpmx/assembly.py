@@ -71,13 +71,14 @@ class TrialState:
     be: np.ndarray  # (N, 3, 3)
     tau: np.ndarray  # (N, 3, 3) Kirchhoff stress [Pa]
     sigma: np.ndarray  # (N, 3, 3) Cauchy stress [Pa]
+    deps_p: np.ndarray  # (N,) increment of equivalent plastic strain
 
 
 def material_update(state: GimpState, materials, dF: np.ndarray, sel: np.ndarray | None = None,
                     tangent: bool = True):
     """Stress (and tangent A) of the GIMPs ``sel`` (all if None) for their ``dF`` (n, 3, 3).
 
-    Returns F, J, be, tau, sigma and A (n, 3, 3, 3, 3) or None.
+    Returns F, J, be, tau, sigma, A (n, 3, 3, 3, 3) or None, and deps_p (n,).
     """
     idx = np.arange(state.size) if sel is None else sel
     F = dF @ state.F[idx]
@@ -88,6 +89,7 @@ def material_update(state: GimpState, materials, dF: np.ndarray, sel: np.ndarray
     n = idx.size
     be = np.empty((n, 3, 3)); tau = np.empty((n, 3, 3)); sigma = np.empty((n, 3, 3))
     A = np.empty((n, 3, 3, 3, 3)) if tangent else None
+    deps_p = np.zeros(n)
     mat = state.material[idx]
     for m, model in enumerate(materials):
         s = np.flatnonzero(mat == m)
@@ -95,9 +97,10 @@ def material_update(state: GimpState, materials, dF: np.ndarray, sel: np.ndarray
             continue
         out = material_kernel(model, dF[s], state.be[idx][s], J[s], tangent=tangent)
         be[s], tau[s], sigma[s] = out[:3]
+        deps_p[s] = out[4]
         if tangent:
             A[s] = out[3]
-    return F, J, be, tau, sigma, A
+    return F, J, be, tau, sigma, A, deps_p
 
 
 class StepSystem:
@@ -231,7 +234,8 @@ class StepSystem:
         GIMP state and the contact state. Purely local: no communication."""
         n = self.state.size
         trial = TrialState(dF=np.empty((n, 3, 3)), F=np.empty((n, 3, 3)), J=np.empty(n),
-                           be=np.empty((n, 3, 3)), tau=np.empty((n, 3, 3)), sigma=np.empty((n, 3, 3)))
+                           be=np.empty((n, 3, 3)), tau=np.empty((n, 3, 3)), sigma=np.empty((n, 3, 3)),
+                           deps_p=np.empty(n))
         f_int = np.zeros(self.num_dofs)
         data = np.zeros(self.nnzb * 9) if tangent else None
         for g, dofs in zip(self.basis.groups, self.group_dofs):
@@ -267,9 +271,9 @@ class StepSystem:
             gradS = g.gradS[sl]
             d = dofs[sl]  # (m, s, 3)
             dF = np.eye(3) + du[d].transpose(0, 2, 1) @ gradS  # I + sum_s du_s (x) grad S_s
-            F, J, be, tau, sigma, A = material_update(self.state, self.materials, dF, idx,
-                                                      tangent=data is not None)
-            trial.dF[idx], trial.F[idx], trial.J[idx] = dF, F, J
+            F, J, be, tau, sigma, A, deps_p = material_update(self.state, self.materials, dF, idx,
+                                                              tangent=data is not None)
+            trial.dF[idx], trial.F[idx], trial.J[idx], trial.deps_p[idx] = dF, F, J, deps_p
             trial.be[idx], trial.tau[idx], trial.sigma[idx] = be, tau, sigma
         with timer("assembly"):
             det_dF, dF_inv = det_inv3(dF)

@@ -19,7 +19,7 @@ import numpy as np
 from mpmx.errors import InputError
 from mpmx.points import pack, take, unpack
 
-FORMAT = 1
+FORMAT = 2  # 2: GIMPs carry the accumulated plastic strain
 
 
 def fingerprint(config: dict) -> str:

@@ -22,6 +22,7 @@ class GimpState:
     F: np.ndarray  # (N, 3, 3) deformation gradient (total, from the initial state)
     be: np.ndarray  # (N, 3, 3) elastic left Cauchy-Green tensor
     sigma: np.ndarray  # (N, 3, 3) Cauchy stress
+    eps_p: np.ndarray  # (N,) accumulated equivalent plastic strain (0 for elastic models)
     material: np.ndarray  # (N,) int, index into the material list
     gid: np.ndarray  # (N,) int64, global id, fixed for the whole run
 
@@ -53,15 +54,15 @@ def fill_block(origin, extent, h: float, per_cell: int = 2, material: int = 0) -
     eye = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     return GimpState(
         x=x, X0=x.copy(), l=half, l0=half.copy(), v=volume, v0=volume.copy(),
-        F=eye, be=eye.copy(), sigma=np.zeros((n, 3, 3)),
+        F=eye, be=eye.copy(), sigma=np.zeros((n, 3, 3)), eps_p=np.zeros(n),
         material=np.full(n, material, dtype=np.int64), gid=np.arange(n, dtype=np.int64),
     )
 
 
 #: (name, trailing shape) of every GimpState array, in packing order
 LAYOUT = [("x", (3,)), ("X0", (3,)), ("l", (3,)), ("l0", (3,)), ("v", ()), ("v0", ()),
-          ("F", (3, 3)), ("be", (3, 3)), ("sigma", (3, 3)), ("material", ()), ("gid", ())]
-WIDTH = sum(int(np.prod(shape)) for _, shape in LAYOUT)  # 43 float64 per GIMP
+          ("F", (3, 3)), ("be", (3, 3)), ("sigma", (3, 3)), ("eps_p", ()), ("material", ()), ("gid", ())]
+WIDTH = sum(int(np.prod(shape)) for _, shape in LAYOUT)  # 44 float64 per GIMP
 
 
 def take(state: GimpState, idx: np.ndarray) -> GimpState:
@@ -70,7 +71,7 @@ def take(state: GimpState, idx: np.ndarray) -> GimpState:
 
 
 def pack(state: GimpState) -> np.ndarray:
-    """(N, 43) float64: every array of every GIMP in one row (ids are exact below 2^53)."""
+    """(N, 44) float64: every array of every GIMP in one row (ids are exact below 2^53)."""
     n = state.size
     return np.concatenate([getattr(state, name).reshape(n, int(np.prod(shape))).astype(float)
                            for name, shape in LAYOUT], axis=1)

@@ -352,6 +352,7 @@ def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: Trial
         x[g.gimps] += np.einsum("ps,psi->pi", g.S, du[dofs])
     st.x = x
     st.F, st.be, st.sigma = trial.F, trial.be, trial.sigma
+    st.eps_p = st.eps_p + trial.deps_p
     st.v = trial.J * st.v0
     # domain half-widths follow the stretch: l = l0 diag(U), U = sqrt(F^T F)
     w, Q = np.linalg.eigh(np.einsum("pki,pkj->pij", trial.F, trial.F))

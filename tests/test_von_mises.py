@@ -14,7 +14,8 @@ def test_radial_return_closed_form():
                   [1e-5, -1e-5, 0.0],      # elastic: q = 1.33e3
                   [2e-2, -1e-2, -1e-2],    # plastic, two equal principal strains
                   [1e-3, 1e-3, 1e-3]])     # volumetric: never yields
-    tau, eps_e, D, plastic = return_map(M, e)
+    tau, eps_e, D, dgamma = return_map(M, e)
+    plastic = dgamma > 0
     assert plastic.tolist() == [True, False, True, False]
     p = tau.mean(axis=1)
     assert np.allclose(p, K * e.sum(axis=1), rtol=1e-12)  # pressure untouched by the return
@@ -37,7 +38,7 @@ def test_tangent_matches_finite_differences(stretch):
     dF = (R @ np.diag(stretch) @ R.T)[None] @ (np.eye(3) + 1e-3 * rng.normal(size=(3, 3)))[None]
     be_n = np.eye(3)[None]
     J = np.linalg.det(dF)
-    _, tau, _, A = von_mises_update(M, dF, be_n, J)
+    _, tau, _, A, _ = von_mises_update(M, dF, be_n, J)
     h = 1e-8
     err = 0.0
     for k in range(3):
@@ -55,7 +56,8 @@ def test_elastic_range_equals_hencky():
     dF = np.diag([1.0, 1.0, 1.0 - 1e-5])[None]
     a = von_mises_update(M, dF, np.eye(3)[None], np.array([1 - 1e-5]))
     b = hencky_update(Hencky(M.E, M.nu), dF, np.eye(3)[None], np.array([1 - 1e-5]))
-    for x, y in zip(a, b):
+    assert a[4][0] == 0.0
+    for x, y in zip(a[:4], b):
         assert np.allclose(x, y, rtol=1e-12, atol=0)
 
 
@@ -82,3 +84,8 @@ def test_confined_compression_through_the_whole_mpm_run(tmp_path):
     assert np.allclose(p, (lam + 2 * mu / 3) * np.log(J), rtol=1e-9)
     assert np.allclose(J, 0.75, rtol=1e-4)
     assert max(h.iterations for h in res.history) <= 6
+    # accumulated plastic strain: the deviatoric log strain beyond yield, eps_p = |eps_zz^dev| (3/2 ... )
+    assert np.all(st.eps_p > 0)
+    e_dev_total = 2.0 / 3.0 * abs(np.log(0.75))  # equivalent total deviatoric strain of the path
+    e_yield = 5e4 / (3 * mu)
+    assert np.allclose(st.eps_p, e_dev_total - e_yield, rtol=2e-3)

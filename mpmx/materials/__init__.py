@@ -1,5 +1,7 @@
 """Constitutive kernels, vectorised over points: ``update(model, dF, be_n, J, tangent)`` returns
 ``(be, tau, sigma, A)`` with A = d tau / d grad_x du (see :mod:`mpmx.materials.hencky`)."""
+import numpy as np
+
 from mpmx.materials.hencky import Hencky, hencky_update  # noqa: F401
 from mpmx.materials.neohookean import NeoHookean, neohookean_update  # noqa: F401
 from mpmx.materials.von_mises import VonMises, von_mises_update  # noqa: F401
@@ -27,5 +29,7 @@ def from_layer(layer: dict, where: str = "Material.layers[0]"):
 
 
 def update(model, dF, be_n, J, tangent: bool = True):
-    """The stress update of ``model``'s kind (Hencky, neo-Hookean)."""
-    return KERNELS[type(model)](model, dF, be_n, J, tangent=tangent)
+    """The stress update of ``model``'s kind: ``(be, tau, sigma, A, deps_p)`` with ``deps_p``
+    (N,) the increment of equivalent plastic strain (zeros for the elastic models)."""
+    out = KERNELS[type(model)](model, dF, be_n, J, tangent=tangent)
+    return out if len(out) == 5 else (*out, np.zeros(dF.shape[0]))

@@ -32,7 +32,8 @@ class VonMises(IsotropicElastic):
 
 def return_map(model: VonMises, eps_trial: np.ndarray):
     """Principal trial strains (N, 3) -> principal Kirchhoff stresses (N, 3), elastic strains
-    (N, 3), consistent tangent d tau / d eps_trial (N, 3, 3) and the plastic flag (N,)."""
+    (N, 3), consistent tangent d tau / d eps_trial (N, 3, 3) and the plastic multiplier (N,)
+    (the increment of equivalent plastic strain; 0 where elastic)."""
     lam, mu = model.lame
     K = lam + 2.0 * mu / 3.0
     D = lam * np.ones((3, 3)) + 2.0 * mu * np.eye(3)
@@ -43,34 +44,37 @@ def return_map(model: VonMises, eps_trial: np.ndarray):
     plastic = q > model.yield_stress * (1.0 + 1e-12)
     Dalg = np.broadcast_to(D, (eps_trial.shape[0], 3, 3)).copy()
     eps_e = eps_trial.copy()
+    dgamma_all = np.zeros(eps_trial.shape[0])
     if np.any(plastic):
         sp_, qp = s[plastic], q[plastic]
         ratio = model.yield_stress / qp
         tau[plastic] = p[plastic] + sp_ * ratio[:, None]
         dgamma = (qp - model.yield_stress) / (3.0 * mu)
+        dgamma_all[plastic] = dgamma
         eps_e[plastic] -= 1.5 * (dgamma / qp)[:, None] * sp_
         I_dev = np.eye(3) - np.ones((3, 3)) / 3.0
         nn = 1.5 * sp_[:, :, None] * sp_[:, None, :] / (qp**2)[:, None, None]
         Dalg[plastic] = K * np.ones((3, 3)) + 2.0 * mu * ratio[:, None, None] * (I_dev - nn)
-    return tau, eps_e, Dalg, plastic
+    return tau, eps_e, Dalg, dgamma_all
 
 
 def von_mises_update(model: VonMises, dF: np.ndarray, be_n: np.ndarray, J: np.ndarray,
                      tangent: bool = True):
     """Stress update with the interface of :func:`mpmx.materials.hencky.hencky_update`:
-    returns ``be`` (the elastic b_e after the return), ``tau``, ``sigma`` and ``A``."""
+    returns ``be`` (the elastic b_e after the return), ``tau``, ``sigma``, ``A`` and the
+    plastic multiplier ``dgamma`` (N,)."""
     be_trial = dF @ be_n @ dF.transpose(0, 2, 1)
     be_trial = 0.5 * (be_trial + be_trial.transpose(0, 2, 1))
     lam_b, Q = np.linalg.eigh(be_trial)
     if np.any(lam_b <= 0.0):
         raise FloatingPointError("non-positive eigenvalue of b_e (inverted GIMP)")
-    tau_p, eps_e, Dalg, _ = return_map(model, 0.5 * np.log(lam_b))
+    tau_p, eps_e, Dalg, dgamma = return_map(model, 0.5 * np.log(lam_b))
     Qt = Q.transpose(0, 2, 1)
     tau = (Q * tau_p[:, None, :]) @ Qt
     be = (Q * np.exp(2.0 * eps_e)[:, None, :]) @ Qt
     sigma = tau / J[:, None, None]
     if not tangent:
-        return be, tau, sigma, None
+        return be, tau, sigma, None, dgamma
     C = isotropic_tangent(lam_b, Q, tau_p, Dalg * (0.5 / lam_b)[:, None, :])
     A = 2.0 * (C.reshape(-1, 27, 3) @ be_trial).reshape(-1, 3, 3, 3, 3)
-    return be, tau, sigma, A
+    return be, tau, sigma, A, dgamma

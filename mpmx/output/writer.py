@@ -32,13 +32,13 @@ _VOIGT = ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))
 
 def gimp_rows(st) -> np.ndarray:
     """(N, 27) table of GIMP values: ids, positions, displacement, Cauchy stress, elastic
-    logarithmic strain 1/2 ln b_e, volume, plastic strain (0: elastic models), layer."""
+    logarithmic strain 1/2 ln b_e, volume, accumulated plastic strain, layer."""
     w, Q = np.linalg.eigh(st.be)
     eps = (Q * (0.5 * np.log(w))[:, None, :]) @ Q.transpose(0, 2, 1)
     cols = [st.gid[:, None].astype(float), st.X0, st.x, st.x - st.X0,
             np.stack([st.sigma[:, i, j] for i, j in _VOIGT], axis=1),
             np.stack([eps[:, i, j] for i, j in _VOIGT], axis=1),
-            st.v[:, None], np.zeros((st.size, 1)), st.material[:, None].astype(float)]
+            st.v[:, None], st.eps_p[:, None], st.material[:, None].astype(float)]
     return np.concatenate(cols, axis=1)
 
 
@@ -98,7 +98,7 @@ class OutputWriter:
             path = self._record("mpDataV", n, time, ".vtu")
             write_gimps(path, st.x, st.l, cell_data={
                 "displacement": st.x - st.X0, "cauchy stress": st.sigma, "volume": st.v,
-                "deformation gradient": st.F, "id": st.gid.astype(np.int64),
+                "deformation gradient": st.F, "plastic strain": st.eps_p, "id": st.gid.astype(np.int64),
                 "material": st.material.astype(np.int32)})
             self._series_for("mpDataV").add(time, path)
         if self.vtk:
