@@ -59,7 +59,9 @@ def test_tutorial_loads_and_defaults_are_filled(tmp_path: Path, tutorial: dict) 
     assert config["Boundary conditions"]["neg z-plane"] == "roller"
     assert config["Boundary conditions"]["z dof"] == "free"
     layer = config["Material"]["layers"][0]
-    assert layer["assigned material properties"] == {"E": 1e6, "nu": 0.0, "density": 0.0, "yield stress": 0.0}
+    assert layer["assigned material properties"] == {"E": 1e6, "nu": 0.0, "density": 0.0, "yield stress": 0.0,
+                                                        "friction angle": 30.0, "dilation angle": 0.0,
+                                                        "cohesion": 0.0}
     rigid = config["Rigid body"]
     assert rigid["geometry"] == str(tmp_path / "cube.stl")
     assert rigid["prescribed displacement x"] == 0.0
@@ -323,7 +325,7 @@ def test_bad_layer_entries(tmp_path: Path, tutorial: dict) -> None:
     tutorial["Material"]["number of layers"] = 2
     assert problems(write_case(tmp_path, tutorial)) == [
         "Material.layers[0].assigned material properties.G: unknown key (expected one of "
-        "'E', 'nu', 'density', 'yield stress')",
+        "'E', 'nu', 'density', 'yield stress', 'friction angle', 'dilation angle', 'cohesion')",
         "Material.layers[0].colour: unknown key (expected one of 'type', 'empirical data', "
         "'assigned material properties')",
         "Material.layers[1]: expected an object {...}, got 7",

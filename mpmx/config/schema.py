@@ -172,8 +172,10 @@ SCHEMA: dict[str, Key] = {
                            "hyperelasticity, `NeoHookean` compressible neo-Hookean "
                            "(psi = mu/2 (I1 - 3) - mu ln J + lambda/2 (ln J)^2), `VonMises` "
                            "Hencky elasticity with a perfectly plastic von Mises surface "
-                           "(needs `yield stress`).",
-                           ("Elastic", "Hencky", "NeoHookean", "VonMises")),
+                           "(needs `yield stress`), `DruckerPrager` Hencky elasticity with a "
+                           "Drucker-Prager cone and non-associated flow (`friction angle`, "
+                           "`dilation angle`, `cohesion`).",
+                           ("Elastic", "Hencky", "NeoHookean", "VonMises", "DruckerPrager")),
             "empirical data": text("A free label for the layer.", ""),
             "assigned material properties": block("The parameters of the model.", {
                 "E": number("Young's modulus.", unit="Pa", gt=0),
@@ -183,6 +185,11 @@ SCHEMA: dict[str, Key] = {
                 "yield stress": number("von Mises yield stress q = sqrt(3 J2) of the Kirchhoff "
                                        "stress (`VonMises` only, where it must be > 0; sqrt(3) "
                                        "s_u for an undrained strength s_u).", 0.0, unit="Pa", ge=0),
+                "friction angle": number("Drucker-Prager friction angle phi (cone matched to "
+                                         "triaxial compression).", 30.0, unit="degree", gt=0, lt=90),
+                "dilation angle": number("Drucker-Prager dilation angle psi (non-associated flow; "
+                                         "psi = phi is associated).", 0.0, unit="degree", ge=0, lt=90),
+                "cohesion": number("Drucker-Prager cohesion c.", 0.0, unit="Pa", ge=0),
             }),
         })),
     }),

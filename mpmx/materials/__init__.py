@@ -5,11 +5,14 @@ import numpy as np
 from mpmx.materials.hencky import Hencky, hencky_update  # noqa: F401
 from mpmx.materials.neohookean import NeoHookean, neohookean_update  # noqa: F401
 from mpmx.materials.von_mises import VonMises, von_mises_update  # noqa: F401
+from mpmx.materials.drucker_prager import DruckerPrager, drucker_prager_update  # noqa: F401
 
 #: input ``"type"`` of a layer -> model class
-MODELS = {"Elastic": Hencky, "Hencky": Hencky, "NeoHookean": NeoHookean, "VonMises": VonMises}
+MODELS = {"Elastic": Hencky, "Hencky": Hencky, "NeoHookean": NeoHookean, "VonMises": VonMises,
+          "DruckerPrager": DruckerPrager}
 #: model class -> its stress update kernel
-KERNELS = {Hencky: hencky_update, NeoHookean: neohookean_update, VonMises: von_mises_update}
+KERNELS = {Hencky: hencky_update, NeoHookean: neohookean_update, VonMises: von_mises_update,
+           DruckerPrager: drucker_prager_update}
 
 
 def from_layer(layer: dict, where: str = "Material.layers[0]"):
@@ -25,6 +28,10 @@ def from_layer(layer: dict, where: str = "Material.layers[0]"):
                              "\"type\": \"VonMises\" (a number > 0, Pa)")
         return VonMises(E=float(props["E"]), nu=float(props["nu"]),
                         yield_stress=float(props["yield stress"]))
+    if cls is DruckerPrager:
+        return DruckerPrager(E=float(props["E"]), nu=float(props["nu"]),
+                             phi=float(props["friction angle"]), psi=float(props["dilation angle"]),
+                             c=float(props["cohesion"]))
     return cls(E=float(props["E"]), nu=float(props["nu"]))
 
 
