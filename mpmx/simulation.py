@@ -466,7 +466,7 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
         last = t >= 1.0 - 1e-12
         with model.timer("output"):
             du_all = res.dist.gather(res.du)
-            writer.write_increment(increment, t, du_all, log, last=last)
+            writer.write_increment(increment, t, du_all, log, last=last, contact=res.contact)
         res.du.destroy()
         if cuts:
             dt = min(2 * dt, dt_nominal)  # grow back after a cut
@@ -483,6 +483,8 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
         history=history, output_dir=out_dir, state=gather_state(model),
     )
     writer.finish(result)
+    with model.timer("output"):
+        writer.plot_rigid_body()
     result.files = writer.files
     result.wall_time = time.perf_counter() - wall0
     result.timings = dict(model.timer.totals, setup=model.background.setup_time)

@@ -115,3 +115,11 @@ def test_gimp_tables_and_rigid_body_reaction(tmp_path):
     assert rb["displacement_z"][-1] == pytest.approx(-0.2)
     # the rigid body is pushed back up by sigma_zz times the 0.8 x 0.8 m top face
     assert rb["force_z"][-1] == pytest.approx(-res.avg_stress_zz * 0.64, rel=1e-6)
+    # ... through the triangles of its bottom face, as written in its VTK file
+    body = meshio.read(out / "rbData_4.vtk")
+    per_triangle = body.cell_data["contact_force"][0]
+    assert per_triangle.sum(axis=0) == pytest.approx([0, 0, rb["force_z"][-1]], abs=1e-6 * rb["force_z"][-1])
+    centres = body.points[body.cells[0].data].mean(axis=1)
+    loaded = np.abs(per_triangle[:, 2]) > 0
+    assert np.allclose(centres[loaded, 2], body.points[:, 2].min())  # only the bottom face
+    assert (out / "rigid_body.png").stat().st_size > 1000

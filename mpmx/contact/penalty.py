@@ -62,18 +62,25 @@ class ContactState:
     normal: np.ndarray  # (nc, 3) outward normal of the rigid surface
     force: np.ndarray  # (nc, 3) force on the deformable body at the corner [N]
     active: np.ndarray  # (nc,) bool, penetrating corners
+    triangle: np.ndarray  # (nc,) triangle of the rigid surface holding the closest point
 
     @property
     def total_force(self) -> np.ndarray:
         """(3,) resultant force of the rigid body on the deformable body [N]."""
         return self.force.sum(axis=0)
 
+    def triangle_forces(self, n_triangles: int) -> np.ndarray:
+        """(n_triangles, 3) contact force on each triangle of the rigid surface [N] (the
+        reaction of the corner forces: minus their sum per triangle)."""
+        return -np.stack([np.bincount(self.triangle, weights=self.force[:, i], minlength=n_triangles)
+                          for i in range(3)], axis=1)
+
 
 def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, body: RigidBody) -> ContactState:
     """Gaps, normals and penalty forces of the corners for nodal increments ``du_nodes`` (nc, 8, 3)."""
     x = corners.X + np.einsum("ca,cai->ci", corners.N, du_nodes)
-    closest, normal = body.closest(x)
+    closest, normal, triangle = body.closest(x)
     gap = np.einsum("ci,ci->c", x - closest, normal)
     active = gap < 0.0
     force = np.where(active[:, None], -(corners.eps_N * gap)[:, None] * normal, 0.0)
-    return ContactState(x=x, gap=gap, normal=normal, force=force, active=active)
+    return ContactState(x=x, gap=gap, normal=normal, force=force, active=active, triangle=triangle)

@@ -73,16 +73,16 @@ class RigidBody:
         lo, hi = self.bounds
         return np.all((points >= lo - margin) & (points <= hi + margin), axis=1)
 
-    def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Closest surface points (n, 3) and outward unit normals there (n, 3)."""
+    def closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Closest surface points (n, 3), outward unit normals there (n, 3), triangles (n,)."""
         if len(points) == 0:
-            return np.zeros((0, 3)), np.zeros((0, 3))
+            return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
         local = points - self.translation
         if len(self.faces) <= BRUTE_FORCE_FACES:
             closest, tri = self._closest_all_faces(local)
         else:  # trimesh's r-tree candidates, then the exact point-triangle distance
             closest, _, tri = trimesh.proximity.closest_point(self.surface, local)
-        return closest + self.translation, self.surface.face_normals[tri]
+        return closest + self.translation, self.surface.face_normals[tri], tri
 
     def _closest_all_faces(self, points: np.ndarray, chunk: int = 1 << 18):
         """Exact closest point against every triangle (trimesh's vectorised point-triangle

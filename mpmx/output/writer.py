@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpmx.output.atomic import atomic_path
 from mpmx.output.tables import append_csv_row, write_array_csv
 from mpmx.output.vtk import PVDCollection, write_background_mesh, write_gimps, write_rigid_body
 
@@ -66,7 +67,8 @@ class OutputWriter:
         self.files[name].append(path)
         return path
 
-    def write_increment(self, n: int, time: float, du, log, last: bool = False) -> None:
+    def write_increment(self, n: int, time: float, du, log, last: bool = False,
+                        contact=None) -> None:
         """Write the files of increment ``n`` (every ``output every`` increments and the last).
 
         Collective: every rank calls it; the GIMPs are gathered and rank 0 writes. ``du`` is the
@@ -77,6 +79,11 @@ class OutputWriter:
 
         model = self.model
         st = gather_state(model) if (self.vtu or self.csv) else None
+        tri_force = None
+        if self.vtk:  # contact force per triangle of the rigid surface, summed over ranks
+            nf = len(model.body.faces)
+            local = contact.triangle_forces(nf) if contact is not None else np.zeros((nf, 3))
+            tri_force = model.background.comm.allreduce(local)
         fill = global_fill(model) if self.vtu else None
         if model.background.comm.rank != 0:
             return
@@ -103,7 +110,8 @@ class OutputWriter:
             self._series_for("mpDataV").add(time, path)
         if self.vtk:
             path = self._record("rbData", n, time, ".vtk")
-            write_rigid_body(path, model.body.vertices, model.body.faces)
+            write_rigid_body(path, model.body.vertices, model.body.faces,
+                             cell_data={"contact force": tri_force})
             self._series_for("rbData").add(time, path)
         log.storage_done()
 
@@ -134,6 +142,33 @@ class OutputWriter:
                                                   *map(float, body.translation),
                                                   *map(float, -record.contact_force)])
         self.files["rigid_body"] = [path]
+
+    def plot_rigid_body(self) -> None:
+        """rigid_body.png: force on the rigid body against its displacement (rank 0)."""
+        path = self.out_dir / "rigid_body.csv"
+        if self.model.background.comm.rank != 0 or not path.exists():
+            return
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        t = np.genfromtxt(path, delimiter=",", names=True)
+        t = np.atleast_1d(t)
+        fig, ax = plt.subplots(figsize=(5, 4))
+        for a in "xyz":
+            if np.any(t[f"force_{a}"] != 0):
+                d = -t[f"displacement_{a}"] if a == "z" else t[f"displacement_{a}"]
+                ax.plot(np.r_[0.0, d], np.r_[0.0, t[f"force_{a}"]], marker="o", ms=3, label=f"F_{a}")
+        ax.set_xlabel("rigid body displacement (-z for F_z) [m]")
+        ax.set_ylabel("force on the rigid body [N]")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        with atomic_path(self.out_dir / "rigid_body.png") as tmp:
+            fig.savefig(tmp, format="png", dpi=120)
+        plt.close(fig)
+        self.files["rigid_body_plot"] = [self.out_dir / "rigid_body.png"]
 
     def finish(self, result) -> None:
         """End of run: the summary row for ``"text data": "contact cube"`` (rank 0)."""
