@@ -67,8 +67,11 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     top = float(np.max(state.x[:, 2] + state.l[:, 2]))
 
     layers = config["Material"]["layers"]
-    if len(layers) != 1:
-        raise InputError("Material.layers: only one layer is supported so far")
+    if len(layers) > 1:  # horizontal layers by the depth of the GIMP centres below the box top
+        box_top = np.max(state.X0[:, 2] + state.l0[:, 2])
+        depth = box_top - state.X0[:, 2]
+        bottoms = np.array([float(lay["depth to"]) for lay in layers[:-1]])
+        state.material = np.searchsorted(bottoms, depth, side="right").astype(np.int64)
     materials = [from_layer(lay, f"Material.layers[{i}]") for i, lay in enumerate(layers)]
     density = np.array([float(lay["assigned material properties"].get("density", 0.0)) for lay in layers])
     gravity = np.array([config["Solver"][f"gravity {a}"] for a in "xyz"], dtype=float)

@@ -240,7 +240,7 @@ BAD = {
                      "Solver.number of increments: expected an integer between 1 and 1000000"),
     "two layers": (lambda d: d["Material"].update(
                        {"number of layers": 2, "layers": d["Material"]["layers"] * 2}),
-                   "Material.layers: 2 layers given; only one is supported so far"),
+                   "Material.layers[1].depth from: 0 m, but the layer above ends at 1e+30 m"),
     "mesh too far from 0": (_set("Mesh", "domain origin z", 1e12),
                             "Mesh.domain origin z: the mesh reaches 2.5e+12 cells of 'dx refined' "
                             "= 0.4 from 0 in z, more than 1e+09: its nodes cannot be resolved"),
@@ -327,9 +327,8 @@ def test_bad_layer_entries(tmp_path: Path, tutorial: dict) -> None:
         "Material.layers[0].assigned material properties.G: unknown key (expected one of "
         "'E', 'nu', 'density', 'yield stress', 'friction angle', 'dilation angle', 'cohesion')",
         "Material.layers[0].colour: unknown key (expected one of 'type', 'empirical data', "
-        "'assigned material properties')",
+        "'depth from', 'depth to', 'assigned material properties')",
         "Material.layers[1]: expected an object {...}, got 7",
-        "Material.layers: 2 layers given; only one is supported so far",
     ]
 
 

@@ -59,3 +59,33 @@ def test_uniform_traction_on_a_named_plane(tmp_path):
     assert fem.sigma_zz_mean[-1] == pytest.approx(-1e5, rel=1e-8)
     top = res.final_height
     assert top < L  # compressed
+
+
+def test_two_layers_under_a_traction(tmp_path):
+    """A soft layer (E = 1e7 Pa, 0.4 m) over a stiff one (E = 2e7 Pa, 0.6 m), confined, loaded by
+    1e5 Pa on top: sigma_zz = -1e5 Pa in both; each layer shortens by its own Hencky stretch
+    lambda_i with E_i ln(lambda_i) / lambda_i = -p, and the top settles by their sum."""
+    from scipy.optimize import brentq
+
+    p = 1e5
+
+    def edit(d):
+        column(0.1)(d)
+        soft = {"type": "Elastic", "depth from": 0.0, "depth to": 0.4,
+                "assigned material properties": {"E": 1e7, "nu": 0.0}}
+        stiff = {"type": "Elastic", "depth from": 0.4, "depth to": 1.0,
+                 "assigned material properties": {"E": 2e7, "nu": 0.0}}
+        d["Material"] = {"number of layers": 2, "layers": [soft, stiff]}
+        d["Solver"].update({"load type": "traction", "gravity z": 0.0, "traction plane": "pos z-plane",
+                            "traction z": -p, "number of increments": 2})
+    res = mpmx.run(write_input(tmp_path, edit), quiet=True)
+    st = res.state
+    depth = L - st.X0[:, 2]
+    assert np.array_equal(st.material, (depth > 0.4).astype(int))
+    # (the interface leaves its cell face as the soft layer shortens: a cell then holds both
+    # layers and its linear field cannot kink, a 1e-7 effect here)
+    assert np.allclose(st.sigma[:, 2, 2], -p, rtol=1e-6)
+    lam = [brentq(lambda x, E=E: E * np.log(x) / x + p, 0.5, 1.0) for E in (1e7, 2e7)]
+    assert np.allclose(st.F[st.material == 0, 2, 2], lam[0], rtol=1e-6)
+    assert np.allclose(st.F[st.material == 1, 2, 2], lam[1], rtol=1e-6)
+    assert res.final_height == pytest.approx(0.4 * lam[0] + 0.6 * lam[1], rel=1e-7)

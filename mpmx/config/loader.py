@@ -353,8 +353,23 @@ def _check_layer_count(config: dict[str, Any], errors: list[str]) -> None:
         errors.append(f"Material.number of layers: {count}, but 'layers' has {len(layers)} "
                       f"entr{'y' if len(layers) == 1 else 'ies'}")
     elif _valid(layers) and len(layers) > 1:
-        errors.append(f"Material.layers: {len(layers)} layers given; only one is supported "
-                      "so far")
+        # horizontal layers: depth ranges below the top of the GIMP box, ordered, no gap or overlap
+        try:
+            ranges = [(float(lay["depth from"]), float(lay["depth to"])) for lay in layers]
+        except (TypeError, KeyError, ValueError):
+            return  # already reported
+        for i, (a, b) in enumerate(ranges):
+            if not b > a:
+                errors.append(f"Material.layers[{i}].depth to: {b:g} m must be below 'depth from' "
+                              f"({a:g} m)")
+        if ranges[0][0] != 0.0:
+            errors.append(f"Material.layers[0].depth from: the first layer starts at the top "
+                          f"(0 m), got {ranges[0][0]:g} m")
+        for i in range(1, len(ranges)):
+            if abs(ranges[i][0] - ranges[i - 1][1]) > 1e-9 * max(1.0, abs(ranges[i][0])):
+                errors.append(f"Material.layers[{i}].depth from: {ranges[i][0]:g} m, but the layer "
+                              f"above ends at {ranges[i - 1][1]:g} m (layers must follow each "
+                              "other without gap or overlap)")
 
 
 def stl_problem(path: str | os.PathLike) -> str | None:

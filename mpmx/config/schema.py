@@ -177,6 +177,11 @@ SCHEMA: dict[str, Key] = {
                            "`dilation angle`, `cohesion`).",
                            ("Elastic", "Hencky", "NeoHookean", "VonMises", "DruckerPrager")),
             "empirical data": text("A free label for the layer.", ""),
+            "depth from": number("Top of the layer, as depth below the top of the GIMP box "
+                                 "(horizontal layers, listed from the top).", 0.0, unit="m", ge=0),
+            "depth to": number("Bottom of the layer, as depth below the top of the GIMP box; "
+                               "the last layer's reaches to the bottom whatever is given.", 1e30,
+                               unit="m", gt=0),
             "assigned material properties": block("The parameters of the model.", {
                 "E": number("Young's modulus.", unit="Pa", gt=0),
                 "nu": number("Poisson's ratio.", gt=-1, lt=0.5),
@@ -264,8 +269,9 @@ CROSS_CHECKS: tuple[str, ...] = (
     "Each `Initial GIMP distribution` extent is a whole number (at least 1: the box is not "
     "empty) of GIMP spacings `dx refined` / `GIMPs per element` "
     f"(relative tolerance {GEOMETRY_RTOL:g}).",
-    "`Material` `number of layers` equals the number of entries in `layers`; only one layer "
-    "is supported so far.",
+    "`Material` `number of layers` equals the number of entries in `layers`; with several "
+    "layers their `depth from` / `depth to` ranges start at 0 and follow each other without gap "
+    "or overlap. A GIMP belongs to the layer holding the depth of its centre.",
     "The `Rigid body` `geometry` file exists, is read by trimesh as an STL file, holds "
     "triangles with finite coordinates and is a closed (watertight) surface enclosing a "
     "volume.",

@@ -295,6 +295,9 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
         from mpmx.config import load_config
 
         config = load_config(config)
+    if len(config["Material"]["layers"]) > 1:
+        raise InputError("Material.layers: the FEM twin takes one layer; this input has "
+                         f"{len(config['Material']['layers'])}")
     solver_block = config.get("Solver", {})
     if traction is None and solver_block.get("traction plane", "none") != "none":
         traction = (solver_block["traction plane"], tuple(solver_block[f"traction {a}"] for a in "xyz"))
