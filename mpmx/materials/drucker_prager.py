@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpmx.materials.elastic import IsotropicElastic
-from mpmx.materials.hencky import isotropic_tangent
+from mpmx.materials.hencky import principal_update
 
 
 @dataclass(frozen=True)
@@ -94,19 +94,6 @@ def return_map(model: DruckerPrager, eps_trial: np.ndarray):
 
 def drucker_prager_update(model: DruckerPrager, dF: np.ndarray, be_n: np.ndarray, J: np.ndarray,
                           tangent: bool = True):
-    """Stress update with the interface of :func:`mpmx.materials.von_mises.von_mises_update`."""
-    be_trial = dF @ be_n @ dF.transpose(0, 2, 1)
-    be_trial = 0.5 * (be_trial + be_trial.transpose(0, 2, 1))
-    lam_b, Q = np.linalg.eigh(be_trial)
-    if np.any(lam_b <= 0.0):
-        raise FloatingPointError("non-positive eigenvalue of b_e (inverted GIMP)")
-    tau_p, eps_e, Dalg, dgamma = return_map(model, 0.5 * np.log(lam_b))
-    Qt = Q.transpose(0, 2, 1)
-    tau = (Q * tau_p[:, None, :]) @ Qt
-    be = (Q * np.exp(2.0 * eps_e)[:, None, :]) @ Qt
-    sigma = tau / J[:, None, None]
-    if not tangent:
-        return be, tau, sigma, None, dgamma
-    C = isotropic_tangent(lam_b, Q, tau_p, Dalg * (0.5 / lam_b)[:, None, :])
-    A = 2.0 * (C.reshape(-1, 27, 3) @ be_trial).reshape(-1, 3, 3, 3, 3)
-    return be, tau, sigma, A, dgamma
+    """Stress update with the interface of :func:`mpmx.materials.hencky.hencky_update`, plus
+    the plastic multiplier (see :func:`mpmx.materials.hencky.principal_update`)."""
+    return principal_update(return_map, model, dF, be_n, J, tangent)

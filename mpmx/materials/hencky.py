@@ -91,3 +91,27 @@ def hencky_update(model: Hencky, dF: np.ndarray, be_n: np.ndarray, J: np.ndarray
     # A_ijkl = C_ijmn B_mnkl = 2 C_ijkn b_nl  (C symmetric in its last pair)
     A = 2.0 * (C.reshape(-1, 27, 3) @ be).reshape(-1, 3, 3, 3, 3)
     return be, tau, sigma, A
+
+
+def principal_update(return_map, model, dF: np.ndarray, be_n: np.ndarray, J: np.ndarray,
+                     tangent: bool = True):
+    """Stress update of an elasto-plastic model in principal logarithmic strain (exponential
+    map of b_e): ``return_map(model, eps_trial (N, 3)) -> (tau_p, eps_e, D_alg, dgamma)`` gives the
+    principal Kirchhoff stresses, elastic strains, consistent tangent d tau / d eps_trial and
+    plastic multipliers. Returns ``be`` (the elastic b_e after the return), ``tau``, ``sigma``,
+    ``A`` (as :func:`hencky_update`) and ``dgamma`` (N,)."""
+    be_trial = dF @ be_n @ dF.transpose(0, 2, 1)
+    be_trial = 0.5 * (be_trial + be_trial.transpose(0, 2, 1))
+    lam_b, Q = np.linalg.eigh(be_trial)
+    if np.any(lam_b <= 0.0):
+        raise FloatingPointError("non-positive eigenvalue of b_e (inverted GIMP)")
+    tau_p, eps_e, Dalg, dgamma = return_map(model, 0.5 * np.log(lam_b))
+    Qt = Q.transpose(0, 2, 1)
+    tau = (Q * tau_p[:, None, :]) @ Qt
+    be = (Q * np.exp(2.0 * eps_e)[:, None, :]) @ Qt
+    sigma = tau / J[:, None, None]
+    if not tangent:
+        return be, tau, sigma, None, dgamma
+    C = isotropic_tangent(lam_b, Q, tau_p, Dalg * (0.5 / lam_b)[:, None, :])
+    A = 2.0 * (C.reshape(-1, 27, 3) @ be_trial).reshape(-1, 3, 3, 3, 3)
+    return be, tau, sigma, A, dgamma
