@@ -153,7 +153,7 @@ class StepSystem:
 
     def local_dofs(self, nodes: np.ndarray) -> np.ndarray:
         """(..., 3) local dofs of structured ``nodes`` (...)."""
-        return 3 * self.local_block[nodes][..., None] + np.arange(3)
+        return (3 * self.local_block[nodes][..., None] + np.arange(3)).astype(np.int32)
 
     # ------------------------------------------------------------------ matrix pattern
     def _anchor_node(self, anchor_ijk: np.ndarray) -> np.ndarray:
@@ -199,7 +199,7 @@ class StepSystem:
         self.num_dofs = 3 * touched.size
         rows, cols = self.local_block[a], self.local_block[b]
         order = np.lexsort((cols, rows))
-        self.posmap = np.full(n_nodes * CODES, -1, dtype=np.int64)
+        self.posmap = np.full(n_nodes * CODES, -1, dtype=np.int32)  # int32: memory per node
         self.posmap[keys[order]] = np.arange(keys.size)
         self.nnzb = keys.size
         self.indices = cols[order].astype(np.int32)
@@ -208,7 +208,7 @@ class StepSystem:
         self._ghost_data = None
         if ghost_keys is not None:
             grow, gcol, val = self.ghost
-            self._ghost_data = np.bincount(self.posmap[ghost_keys] * 9 + 3 * (grow % 3) + gcol % 3,
+            self._ghost_data = np.bincount(self.posmap[ghost_keys].astype(np.int64) * 9 + 3 * (grow % 3) + gcol % 3,
                                            weights=val, minlength=self.nnzb * 9)
             self._ghost_rows = 3 * self.local_block[bg.block_node[grow // 3]] + grow % 3
             self._ghost_cols = 3 * self.local_block[bg.block_node[gcol // 3]] + gcol % 3
@@ -219,7 +219,7 @@ class StepSystem:
         lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
         codes = offset_code(offsets[None, :, :] - offsets[:, None, :])  # (s, s)
         pos = self.posmap[((anchor_node[:, None] + lin[None, :]) * CODES)[:, :, None] + codes[None]]
-        return pos[..., None] * 9 + np.arange(9)
+        return pos[..., None].astype(np.int64) * 9 + np.arange(9)
 
     def matrix(self, data: np.ndarray):
         """This rank's local PETSc BAIJ matrix (3x3 blocks) with values ``data`` (nnzb * 9,)."""
