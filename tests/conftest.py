@@ -27,3 +27,21 @@ def tutorial_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("tutorial")
     shutil.copy(TUTORIAL, folder / "input_data.json")
     return mpmx.run(folder / "input_data.json", quiet=True)
+
+
+def tangent_fd_error(update, model, dF, be_n, J, h):
+    """Largest |central difference of tau - A : H| over the nine unit perturbations
+    dF -> (I +/- h H) dF of a kernel ``update(model, dF, be_n, J, tangent)`` (Hencky interface:
+    tau second, A fourth), and A itself (N, 3, 3, 3, 3)."""
+    import numpy as np
+
+    A = update(model, dF, be_n, J)[3]
+    err = 0.0
+    for k in range(3):
+        for l_ in range(3):
+            H = np.zeros((3, 3))
+            H[k, l_] = 1.0
+            tp = update(model, (np.eye(3) + h * H) @ dF, be_n, J, tangent=False)[1]
+            tm = update(model, (np.eye(3) - h * H) @ dF, be_n, J, tangent=False)[1]
+            err = max(err, float(np.max(np.abs((tp - tm) / (2 * h) - A[:, :, :, k, l_]))))
+    return err, A

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from mpmx.materials.drucker_prager import DruckerPrager, drucker_prager_update, return_map
+from conftest import tangent_fd_error
 
 M = DruckerPrager(E=1e7, nu=0.3, phi=30.0, psi=10.0, c=5e3)
 LAM, MU = M.lame
@@ -46,17 +47,9 @@ def test_tangent_matches_finite_differences(stretch):
     dF = (R @ np.diag(stretch) @ R.T)[None]
     be_n = np.eye(3)[None]
     J = np.linalg.det(dF)
-    _, tau, _, A, dgamma = drucker_prager_update(M, dF, be_n, J)
-    h = 1e-9
-    err = 0.0
-    for k in range(3):
-        for l_ in range(3):
-            H = np.zeros((3, 3)); H[k, l_] = 1.0
-            tp = drucker_prager_update(M, (np.eye(3) + h * H) @ dF, be_n, J, tangent=False)[1]
-            tm = drucker_prager_update(M, (np.eye(3) - h * H) @ dF, be_n, J, tangent=False)[1]
-            err = max(err, np.max(np.abs((tp - tm) / (2 * h) - A[0, :, :, k, l_])))
+    err, A = tangent_fd_error(drucker_prager_update, M, dF, be_n, J, 1e-9)
     scale = max(np.max(np.abs(A)), M.E * 1e-3)
-    assert err / scale < 1e-5, (err / scale, dgamma)
+    assert err / scale < 1e-5, err / scale
 
 
 def test_confined_compression_of_sand_through_the_whole_mpm_run(tmp_path):

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from mpmx.materials.hencky import Hencky, hencky_update
+from conftest import tangent_fd_error
 
 
 def random_rotation(rng):
@@ -43,15 +44,5 @@ def test_tangent_matches_finite_differences(case):
         dF = R @ np.diag(d) @ R.transpose(0, 2, 1)  # symmetric: b_e has the repeated eigenvalues
         be_n = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     J = np.linalg.det(dF) * np.linalg.det(be_n) ** 0.5
-    _, tau, _, A = hencky_update(m, dF, be_n, J)
-    eps = 1e-7
-    for k in range(3):
-        for l_ in range(3):
-            H = np.zeros((3, 3)); H[k, l_] = 1.0
-            dFp = (np.eye(3) + eps * H) @ dF
-            dFm = (np.eye(3) - eps * H) @ dF
-            _, tp, _, _ = hencky_update(m, dFp, be_n, J, tangent=False)
-            _, tm, _, _ = hencky_update(m, dFm, be_n, J, tangent=False)
-            fd = (tp - tm) / (2 * eps)
-            err = np.max(np.abs(fd - A[:, :, :, k, l_])) / np.max(np.abs(A))
-            assert err < 1e-6, (case, k, l_, err)
+    err, A = tangent_fd_error(hencky_update, m, dF, be_n, J, 1e-7)
+    assert err / np.max(np.abs(A)) < 1e-6, (case, err / np.max(np.abs(A)))

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from mpmx.materials import Hencky, NeoHookean, hencky_update, neohookean_update
+from conftest import tangent_fd_error
 
 
 def test_uniaxial_strain_closed_form():
@@ -57,16 +58,8 @@ def test_tangent_matches_finite_differences():
     dF = np.eye(3) + 0.2 * rng.normal(size=(n, 3, 3))
     be_n = np.array([(lambda G: G @ G.T)(np.eye(3) + 0.1 * rng.normal(size=(3, 3))) for _ in range(n)])
     J = np.linalg.det(dF) * np.linalg.det(be_n) ** 0.5
-    _, tau, _, A = neohookean_update(m, dF, be_n, J)
-    eps = 1e-6
-    worst = 0.0
-    for k in range(3):
-        for l_ in range(3):
-            H = np.zeros((3, 3)); H[k, l_] = 1.0
-            _, tp, _, _ = neohookean_update(m, (np.eye(3) + eps * H) @ dF, be_n, J, tangent=False)
-            _, tm, _, _ = neohookean_update(m, (np.eye(3) - eps * H) @ dF, be_n, J, tangent=False)
-            fd = (tp - tm) / (2 * eps)
-            worst = max(worst, np.max(np.abs(fd - A[:, :, :, k, l_])) / np.max(np.abs(A)))
+    err, A = tangent_fd_error(neohookean_update, m, dF, be_n, J, 1e-6)
+    worst = err / np.max(np.abs(A))
     assert worst < 1e-6, worst
 
 

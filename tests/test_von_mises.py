@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from mpmx.materials.von_mises import VonMises, return_map, von_mises_update
+from conftest import tangent_fd_error
 
 M = VonMises(E=1e7, nu=0.3, yield_stress=2e4)
 LAM, MU = M.lame
@@ -38,15 +39,7 @@ def test_tangent_matches_finite_differences(stretch):
     dF = (R @ np.diag(stretch) @ R.T)[None] @ (np.eye(3) + 1e-3 * rng.normal(size=(3, 3)))[None]
     be_n = np.eye(3)[None]
     J = np.linalg.det(dF)
-    _, tau, _, A, _ = von_mises_update(M, dF, be_n, J)
-    h = 1e-8
-    err = 0.0
-    for k in range(3):
-        for l_ in range(3):
-            H = np.zeros((3, 3)); H[k, l_] = 1.0
-            tp = von_mises_update(M, (np.eye(3) + h * H) @ dF, be_n, J, tangent=False)[1]
-            tm = von_mises_update(M, (np.eye(3) - h * H) @ dF, be_n, J, tangent=False)[1]
-            err = max(err, np.max(np.abs((tp - tm) / (2 * h) - A[0, :, :, k, l_])))
+    err, A = tangent_fd_error(von_mises_update, M, dF, be_n, J, 1e-8)
     assert err / np.max(np.abs(A)) < 1e-5, err / np.max(np.abs(A))
 
 
