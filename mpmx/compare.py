@@ -223,6 +223,16 @@ def _write_csv(path: Path, rows: list) -> None:
 
 
 # ---------------------------------------------------------------------------------------- plots
+def _save(plt, fig, ax, path: Path) -> Path:
+    """Grid, legend and layout, then the PNG; returns its path."""
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def _plots(report_dir: Path, res: "CompareResult", config: dict, load: dict) -> dict:
     import matplotlib
 
@@ -246,12 +256,7 @@ def _plots(report_dir: Path, res: "CompareResult", config: dict, load: dict) -> 
         ax.set_xlabel(f"probe ({res.probe.name}) displacement |u_z| [m]")
         ax.set_ylabel("applied weight [N]")
     ax.set_title(f"force-displacement: {Path(res.input_path).parent.name}")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    files["force_displacement"] = report_dir / "force_displacement.png"
-    fig.savefig(files["force_displacement"], dpi=120)
-    plt.close(fig)
+    files["force_displacement"] = _save(plt, fig, ax, report_dir / "force_displacement.png")
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     st = res.mpm_states[-1]
@@ -266,12 +271,7 @@ def _plots(report_dir: Path, res: "CompareResult", config: dict, load: dict) -> 
     ax.set_xlabel("Cauchy sigma_zz [Pa]")
     ax.set_ylabel("initial height Z [m]")
     ax.set_title(f"sigma_zz at t = {rows[-1]['time']:.3g}")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    files["sigma_zz_vs_height"] = report_dir / "sigma_zz_vs_height.png"
-    fig.savefig(files["sigma_zz_vs_height"], dpi=120)
-    plt.close(fig)
+    files["sigma_zz_vs_height"] = _save(plt, fig, ax, report_dir / "sigma_zz_vs_height.png")
     return files
 
 
