@@ -196,23 +196,21 @@ def cell_fill_fraction(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
     return filled / grid.h**3
 
 
-def _cell_gimp_pairs(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
+def cell_gimp_pairs(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
     """(k, 2) distinct (cell, GIMP) pairs of the pieces."""
     owner, ijk, _, _ = pieces.flat()
     return np.unique(np.stack([grid.cell_id(ijk), owner], axis=1), axis=0)
 
 
-def gimps_per_cell(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
-    """(num_cells,) number of distinct GIMPs with a piece in each cell (sum it over ranks)."""
-    return np.bincount(_cell_gimp_pairs(grid, pieces)[:, 0], minlength=grid.num_cells)
+def gimps_per_cell(grid: StructuredGrid, pairs: np.ndarray) -> np.ndarray:
+    """(num_cells,) number of distinct GIMPs with a piece in each cell, from
+    :func:`cell_gimp_pairs` (sum it over ranks)."""
+    return np.bincount(pairs[:, 0], minlength=grid.num_cells)
 
 
-def isolated_gimps(grid: StructuredGrid, pieces: Pieces, per_cell: np.ndarray | None = None) -> np.ndarray:
-    """Boolean (N,): GIMPs that share no cell with any other GIMP. ``per_cell`` is the global
-    :func:`gimps_per_cell` (computed from ``pieces`` alone if omitted)."""
-    pairs = _cell_gimp_pairs(grid, pieces)
-    if per_cell is None:
-        per_cell = np.bincount(pairs[:, 0], minlength=grid.num_cells)
-    shared = np.zeros(pieces.volume.shape[0], dtype=bool)
+def isolated_gimps(num_gimps: int, pairs: np.ndarray, per_cell: np.ndarray) -> np.ndarray:
+    """Boolean (num_gimps,): GIMPs that share no cell with any other GIMP, from their
+    :func:`cell_gimp_pairs` and the (global) :func:`gimps_per_cell`."""
+    shared = np.zeros(num_gimps, dtype=bool)
     np.logical_or.at(shared, pairs[:, 1], per_cell[pairs[:, 0]] > 1)
     return ~shared

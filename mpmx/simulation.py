@@ -22,7 +22,8 @@ from mpmx.assembly import StepSystem, TrialState
 from mpmx.contact.penalty import broad_phase
 from mpmx.contact.rigid import RigidBody
 from mpmx.errors import InputError, SolverError
-from mpmx.gimp import cell_fill_fraction, gimp_basis, gimps_per_cell, isolated_gimps, split_gimps
+from mpmx.gimp import (cell_fill_fraction, cell_gimp_pairs, gimp_basis, gimps_per_cell,
+                       isolated_gimps, split_gimps)
 from mpmx.grid import StructuredGrid
 from mpmx.log import RunLog
 from mpmx.materials import from_layer
@@ -202,8 +203,9 @@ def locate_points(model: Model):
 
     pieces, basis = collective(comm, local)
     fill = comm.allreduce(cell_fill_fraction(grid, pieces))
-    per_cell = comm.allreduce(gimps_per_cell(grid, pieces))
-    n_isolated = comm.allreduce(int(isolated_gimps(grid, pieces, per_cell).sum()))
+    pairs = cell_gimp_pairs(grid, pieces)
+    per_cell = comm.allreduce(gimps_per_cell(grid, pairs))
+    n_isolated = comm.allreduce(int(isolated_gimps(st.size, pairs, per_cell).sum()))
     active = fill > 0.0
     partial = active & (fill < 1.0 - 1e-9)
     return pieces, basis, active, partial, fill, n_isolated

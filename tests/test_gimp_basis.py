@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from mpmx.gimp import cell_fill_fraction, gimp_basis, isolated_gimps, split_gimps
+from mpmx.gimp import (cell_fill_fraction, cell_gimp_pairs, gimp_basis, gimps_per_cell,
+                       isolated_gimps, split_gimps)
 from mpmx.grid import StructuredGrid
 
 
@@ -98,4 +99,6 @@ def test_fill_fraction_and_isolated_points():
     pieces = split_gimps(grid, x, l, v)
     fill = cell_fill_fraction(grid, pieces)
     assert np.allclose(fill, [0.25, 0.0, 0.125])
-    assert isolated_gimps(grid, pieces).tolist() == [False, False, True]
+    pairs = cell_gimp_pairs(grid, pieces)
+    assert gimps_per_cell(grid, pairs).tolist() == [2, 0, 1]
+    assert isolated_gimps(3, pairs, gimps_per_cell(grid, pairs)).tolist() == [False, False, True]
