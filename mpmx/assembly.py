@@ -113,7 +113,7 @@ class StepSystem:
     """
 
     def __init__(self, state: GimpState, materials, basis: GimpBasis, background,
-                 ghost, corners: ContactCorners | None, body: RigidBody | None,
+                 ghost, corners: ContactCorners | None, bodies: list,
                  timer: Timer | None = None, body_force: np.ndarray | None = None,
                  point_forces=None):
         self.state = state
@@ -123,7 +123,7 @@ class StepSystem:
         self.grid: StructuredGrid = background.grid
         self.ghost = ghost  # (global rows, global cols, values) or None
         self.corners = corners if corners is not None and corners.size else None
-        self.body = body
+        self.bodies: list[RigidBody] = list(bodies or [])
         self.timer = timer or Timer()
         if self.corners is not None:
             self.corner_anchor = self.grid.cell_ijk(self.corners.cell)
@@ -251,7 +251,7 @@ class StepSystem:
         contact = None
         with self.timer("contact"):
             if self.corners is not None:
-                contact = narrow_phase(self.corners, du[self.corner_dofs], self.body)
+                contact = narrow_phase(self.corners, du[self.corner_dofs], self.bodies)
                 f_ext += np.bincount(self.corner_dofs.ravel(), minlength=self.num_dofs,
                                      weights=np.einsum("ca,ci->cai", self.corners.N, contact.force).ravel())
                 if tangent:
@@ -298,11 +298,11 @@ class StepSystem:
             data += np.bincount(slots.ravel(), weights=Ke.ravel(), minlength=data.size)
 
     def _contact_blocks(self, contact: ContactState, sel: np.ndarray) -> np.ndarray:
-        """(n, 8, 8, 9) stiffness eps_N N_a N_b n n^T [a, b, (i, k)] of the corners ``sel``."""
-        nrm = contact.normal[sel]
-        nn = (self.corners.eps_N[sel, None, None] * nrm[:, :, None] * nrm[:, None, :]).reshape(-1, 1, 1, 9)
+        """(n, 8, 8, 9) stiffness N_a N_b K_c [a, b, (i, k)] of the corners ``sel`` (K_c: the
+        corner stiffness of :mod:`mpmx.contact.penalty`, row i force, column k motion)."""
+        Kc = contact.stiffness[sel].reshape(-1, 1, 1, 9)
         N = self.corners.N[sel]
-        return N[:, :, None, None] * N[:, None, :, None] * nn
+        return N[:, :, None, None] * N[:, None, :, None] * Kc
 
     def _contact_data(self, contact: ContactState) -> np.ndarray:
         """Contact stiffness on the step's pattern (nnzb * 9,): penetrating corners only, summed

@@ -2,7 +2,8 @@
 
 ``checkpoint_<n>/`` holds ``meta.json`` (increment, pseudo-time, increment size, history, the
 output series written so far, rank count, a fingerprint of the problem) and one
-``gimps_rank<r>.npy`` per rank (every GIMP array, packed, float64: exact). The folder is
+``gimps_rank<r>.npy`` per rank (every GIMP array, packed, float64: exact), and
+``friction_<j>.npz`` per frictional rigid body (the corners' tangential forces). The folder is
 written under a temporary name and renamed, so a killed run never leaves half a checkpoint.
 A restart with the same input and the same rank count continues bit for bit.
 """
@@ -19,7 +20,7 @@ import numpy as np
 from mpmx.errors import InputError
 from mpmx.points import pack, take, unpack
 
-FORMAT = 2  # 2: GIMPs carry the accumulated plastic strain
+FORMAT = 3  # 2: GIMPs carry the accumulated plastic strain; 3: friction forces, forces per body
 
 
 def fingerprint(config: dict) -> str:
@@ -41,11 +42,16 @@ def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, 
     np.save(tmp / f"gimps_rank{comm.rank}.npy", pack(model.state))
     comm.Barrier()
     if comm.rank == 0:
+        for j, h in enumerate(model.friction):
+            if h is not None:
+                np.savez(tmp / f"friction_{j}.npz", keys=h.keys, f_T=h.f_T)
         meta = {
             "format": FORMAT, "increment": increment, "time": t, "dt": dt, "ranks": comm.size,
             "fingerprint": fingerprint(model.config),
             "history": [{"increment": h.increment, "time": h.time, "dt": h.dt, "errors": h.errors,
-                         "cuts": h.cuts, "contact_force": list(map(float, h.contact_force))}
+                         "cuts": h.cuts, "contact_force": list(map(float, h.contact_force)),
+                         "body_forces": np.asarray(h.body_forces).tolist(),
+                         "translation": np.asarray(h.translation).tolist()}
                         for h in history],
             "writer": writer.state_dict(),
         }
@@ -59,6 +65,7 @@ def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, 
 
 def read_checkpoint(path: Path, model) -> dict:
     """Load a checkpoint into ``model`` (its GIMPs on this rank); returns the metadata."""
+    from mpmx.contact.penalty import FrictionHistory
     from mpmx.simulation import IncrementRecord
 
     comm = model.background.comm
@@ -79,5 +86,10 @@ def read_checkpoint(path: Path, model) -> dict:
     state = unpack(np.load(path / f"gimps_rank{comm.rank}.npy"))
     model.state = take(state, np.argsort(state.gid, kind="stable"))
     meta["history"] = [IncrementRecord(h["increment"], h["time"], h["dt"], h["errors"], h["cuts"],
-                                       np.array(h["contact_force"])) for h in meta["history"]]
+                                       np.array(h["contact_force"]), np.array(h["body_forces"]),
+                                       np.array(h["translation"])) for h in meta["history"]]
+    for j, h in enumerate(model.friction):  # the corners' friction forces (replicated)
+        if h is not None:
+            data = np.load(path / f"friction_{j}.npz")
+            model.friction[j] = FrictionHistory(data["keys"], data["f_T"])
     return meta

@@ -3,11 +3,13 @@
 One load step (updated Lagrangian, mesh reset), as in AMPLE, one function per stage:
 
 1. :func:`locate_points`   split the GIMP domains at cell faces, tabulate the GIMP basis
-2. :func:`contact_search`  move the rigid body, keep the GIMP corners near it (broad phase)
+2. :func:`contact_search`  move the rigid bodies, keep the GIMP corners near them (broad phase)
 3. :func:`newton`          iterate du: stress update -> assemble r, K -> solve (narrow phase inside)
 4. :func:`update_points`   move the GIMPs, commit F, b_e, sigma, volumes and domain sizes
+                           (and the corners' friction forces)
 
 The background mesh never moves, so "reset" is simply starting the next step from du = 0.
+The loads follow :class:`mpmx.loading.LoadPath` over the stages of the input.
 """
 from __future__ import annotations
 
@@ -19,12 +21,13 @@ import numpy as np
 from mpi4py import MPI
 
 from mpmx.assembly import StepSystem, TrialState
-from mpmx.contact.penalty import broad_phase
+from mpmx.contact.penalty import FrictionHistory, broad_phase
 from mpmx.contact.rigid import RigidBody
 from mpmx.errors import InputError, SolverError
 from mpmx.gimp import (cell_fill_fraction, cell_gimp_pairs, gimp_basis, gimps_per_cell,
                        isolated_gimps, split_gimps)
 from mpmx.grid import StructuredGrid
+from mpmx.loading import LoadPath, load_path
 from mpmx.log import RunLog
 from mpmx.materials import from_layer
 from mpmx.points import GimpState, fill_block, pack, take, unpack
@@ -43,14 +46,21 @@ class Model:
     background: object  # mpmx.fem.Background
     state: GimpState
     materials: list
-    body: RigidBody | None
+    bodies: list  # RigidBody, in input order
     bc_dofs: np.ndarray  # Dirichlet dofs from the input (rollers, fixed components)
-    penalty_factor: float
+    penalty_factor: float  # normal penalty factor of the first body (cube_summary.csv)
     ghost_value: float  # [Pa]
-    gravity: np.ndarray  # (3,) [m/s^2], ramped with the pseudo-time
+    gravity: np.ndarray  # (3,) [m/s^2], times the load path's gravity factor
     density: np.ndarray  # (n_materials,) [kg/m^3]
+    path: LoadPath
     traction: tuple | None = None  # (axis, side, coordinate of the body's face, (3,) Pa) or None
+    friction: list = field(default_factory=list)  # FrictionHistory (or None) per body
     timer: Timer = field(default_factory=Timer)  # seconds per phase, for the log and bench/
+
+    @property
+    def body(self) -> RigidBody | None:
+        """The first rigid body (the tutorial's one), or None."""
+        return self.bodies[0] if self.bodies else None
 
 
 def build_model(config: dict, comm: MPI.Comm) -> Model:
@@ -92,17 +102,53 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     state = take(state, np.flatnonzero(mine))
     bc_dofs = boundary_dofs(config.get("Boundary conditions", {}), background)
 
-    body, pf = None, 0.0
-    rb = config.get("Rigid body")
-    if rb is not None:
-        disp = [rb[f"prescribed displacement {a}"] for a in "xyz"]
-        body = RigidBody.from_stl(rb["geometry"], disp)
-        body.place_on_top(top)
-        pf = rb["normal penalty factor"]
+    from mpmx.config import rigid_bodies
+
+    blocks = rigid_bodies(config)
+    where = "Rigid bodies[{}]" if config.get("Rigid bodies") is not None else "Rigid body"
+    bodies = [RigidBody.from_block(b, top, where.format(j)) for j, b in enumerate(blocks)]
+    pf = bodies[0].normal_penalty if bodies else 0.0
+    if config["Solver"].get("initial stress", "none") == "K0":
+        set_geostatic_stress(state, materials, layers, density, gravity, box_top=top)
     ghost_value = config["Solver"]["ghost factor"] * min(m.E for m in materials)
+    friction = [FrictionHistory(np.zeros(0, dtype=np.int64), np.zeros((0, 3))) if b.friction > 0 else None
+                for b in bodies]
     return Model(config=config, grid=grid, background=background, state=state,
-                 materials=materials, body=body, bc_dofs=bc_dofs, penalty_factor=pf,
-                 ghost_value=ghost_value, gravity=gravity, density=density, traction=traction)
+                 materials=materials, bodies=bodies, bc_dofs=bc_dofs, penalty_factor=pf,
+                 ghost_value=ghost_value, gravity=gravity, density=density,
+                 path=load_path(config, blocks), traction=traction, friction=friction)
+
+
+def set_geostatic_stress(state: GimpState, materials: list, layers: list, density: np.ndarray,
+                         gravity: np.ndarray, box_top: float) -> None:
+    """K0 initial state of horizontally layered ground under gravity ``(0, 0, -g)``: at a GIMP
+    centre of depth d below ``box_top``, sigma_zz = -g int_0^d rho, sigma_xx = sigma_yy =
+    K0 sigma_zz (K0 of its layer, default nu / (1 - nu)). The elastic left stretch b_e is set
+    to give that Kirchhoff stress through Hencky's law (F = I, so tau = sigma)."""
+    g = -float(gravity[2])
+    depth = box_top - state.x[:, 2]
+    # the weight above depth d: integrate rho over the layers, in the order of their depths
+    rho_p = density[state.material]
+    tops = np.array([0.0] + [float(lay["depth to"]) for lay in layers[:-1]])
+    weight_at_top = np.concatenate([[0.0], np.cumsum(density[:-1] * np.diff(tops))])  # [kg/m^2]
+    m = state.material
+    sigma_v = -g * (weight_at_top[m] + rho_p * (depth - tops[m]))
+    sigma = np.zeros((state.size, 3, 3))
+    for i, lay in enumerate(layers):
+        k0 = lay["assigned material properties"].get("K0")
+        nu = materials[i].nu
+        k0 = nu / (1.0 - nu) if k0 is None else float(k0)
+        s = m == i
+        sigma[s, 0, 0] = sigma[s, 1, 1] = k0 * sigma_v[s]
+        sigma[s, 2, 2] = sigma_v[s]
+    E = np.array([mat.E for mat in materials])[m]
+    nu = np.array([mat.nu for mat in materials])[m]
+    d = np.stack([sigma[:, i, i] for i in range(3)], axis=1)
+    eps = ((1.0 + nu)[:, None] * d - nu[:, None] * d.sum(axis=1, keepdims=True)) / E[:, None]
+    state.sigma = sigma
+    state.be = np.zeros((state.size, 3, 3))
+    for i in range(3):
+        state.be[:, i, i] = np.exp(2.0 * eps[:, i])
 
 
 def boundary_dofs(bcs: dict, background) -> np.ndarray:
@@ -131,7 +177,9 @@ class IncrementRecord:
     dt: float
     errors: list  # Newton error per iteration (iteration 0 first)
     cuts: int  # how many times this increment was halved before it converged
-    contact_force: np.ndarray  # (3,) resultant force of the rigid body on the body [N]
+    contact_force: np.ndarray  # (3,) resultant force of the rigid bodies on the deformable body [N]
+    body_forces: np.ndarray | None = None  # (n_bodies, 3) force of each body on it [N]
+    translation: np.ndarray | None = None  # (n_bodies, 3) the bodies' translations [m]
 
     @property
     def iterations(self) -> int:
@@ -184,10 +232,10 @@ def collective(comm: MPI.Comm, func, *args):
     return result
 
 
-def eps_N(model: Model, state: GimpState) -> np.ndarray:
-    """(N,) corner penalty stiffness eps_N = p_f E_p (V_p0)^(2/3) [N/m]."""
+def corner_stiffness(model: Model, state: GimpState) -> np.ndarray:
+    """(N,) E_p (V_p0)^(2/3) [N/m]: the corner penalty stiffness per unit penalty factor."""
     E = np.array([m.E for m in model.materials])[state.material]
-    return float(model.penalty_factor) * E * state.v0 ** (2.0 / 3.0)
+    return E * state.v0 ** (2.0 / 3.0)
 
 
 def locate_points(model: Model):
@@ -212,14 +260,18 @@ def locate_points(model: Model):
 
 
 def contact_search(model: Model, t_end: float, dt: float):
-    """Stage 2: place the rigid body at ``t_end``; broad phase over this rank's GIMP corners."""
-    if model.body is None:
+    """Stage 2: place the rigid bodies at ``t_end``; broad phase over this rank's GIMP corners."""
+    if not model.bodies:
         return None
-    body = model.body
-    body.move_to(t_end)
-    step_move = float(np.linalg.norm(body.total_displacement)) * dt
-    margin = 0.25 * model.grid.h + 2.0 * step_move  # corners further away cannot touch this step
-    return broad_phase(model.grid, model.state.x, model.state.l, eps_N(model, model.state), body, margin)
+    start = model.path.body_translation(t_end - dt)
+    end = model.path.body_translation(t_end)
+    for body, b in zip(model.bodies, end):
+        body.move_to(b)
+    step_move = np.linalg.norm(end - start, axis=1)
+    margins = 0.25 * model.grid.h + 2.0 * step_move  # corners further away cannot touch this step
+    st = model.state
+    return broad_phase(model.grid, st.x, st.l, st.gid, corner_stiffness(model, st), model.bodies,
+                       margins, end - start, model.friction)
 
 
 def traction_forces(model: Model, t_end: float):
@@ -243,7 +295,8 @@ def traction_forces(model: Model, t_end: float):
             x[:, b] += sb * st.l[on, b]
             corners.append(x)
     points = np.concatenate(corners)
-    forces = np.tile(t_end * area0[:, None] / 4.0 * t[None, :], (4, 1))
+    factor = model.path.traction_factor(t_end)
+    forces = np.tile(factor * area0[:, None] / 4.0 * t[None, :], (4, 1))
     return np.tile(on, 4), points, forces
 
 
@@ -261,10 +314,10 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
             ghost = bg.ghost_entries(active, partial, model.ghost_value)
     log.ghost(model.ghost_value)
     body_force = None
-    if np.any(model.gravity != 0.0):  # dead load m_p g, ramped with the pseudo-time
+    if np.any(model.gravity != 0.0):  # dead load m_p g, times the gravity factor
         mass = model.density[model.state.material] * model.state.v0
-        body_force = t_end * mass[:, None] * model.gravity[None, :]
-    system = StepSystem(model.state, model.materials, basis, bg, ghost, corners, model.body,
+        body_force = model.path.gravity_factor(t_end) * mass[:, None] * model.gravity[None, :]
+    system = StepSystem(model.state, model.materials, basis, bg, ghost, corners, model.bodies,
                         timer=timer, body_force=body_force,
                         point_forces=traction_forces(model, t_end))
     log.contact_sparse()
@@ -365,6 +418,21 @@ def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: Trial
     st.l = st.l0 * U_diag
 
 
+def update_friction(model: Model, corners, contact) -> None:
+    """Stage 4 for friction: keep the tangential force of every corner in contact with a
+    frictional body for the next step (replicated on all ranks; collective)."""
+    comm = model.background.comm
+    for j, history in enumerate(model.friction):
+        if history is None:
+            continue
+        if contact is None or corners is None:
+            keys, f_T = np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        else:
+            s = (contact.body == j) & contact.active
+            keys, f_T = corners.key[s], contact.f_T[s]
+        model.friction[j] = FrictionHistory.gather(comm, keys, f_T)
+
+
 def migrate(model: Model) -> None:
     """Send the GIMPs whose centre moved into a cell owned by another rank to that rank (all of
     their state, one Alltoallv); each rank keeps its GIMPs sorted by global id."""
@@ -414,16 +482,17 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
     log = RunLog(comm, quiet=quiet)
     solver_cfg = config["Solver"]
     model = build_model(config, comm)
-    if model.body is not None:
-        log.rigid_body(model.body.name, len(model.body.surface.vertices), len(model.body.faces))
+    for body in model.bodies:
+        log.rigid_body(body.name, len(body.surface.vertices), len(body.faces))
     out_dir = Path(output_dir) if output_dir is not None else Path(config["Output Data"]["output directory"])
     writer = OutputWriter(out_dir, config["Output Data"], model)
-    solver = LinearSolver(comm, solver_cfg["linear solver"], model.background.num_dofs)
+    symmetric = all(b.friction == 0.0 for b in model.bodies) and all(
+        getattr(m, "symmetric_tangent", True) for m in model.materials)
+    solver = LinearSolver(comm, solver_cfg["linear solver"], model.background.num_dofs, symmetric)
 
-    n_inc = solver_cfg["number of increments"]
-    dt_nominal = 1.0 / n_inc
-    dt_min = dt_nominal / 2 ** solver_cfg["max increment cuts"]
+    path = model.path
     tol, max_iter = solver_cfg["tolerance"], solver_cfg["max iterations"]
+    dt_nominal = 1.0 / path.increments[0]
 
     checkpoint_every = config["Output Data"].get("checkpoint every", 0)
     if restart is not None:
@@ -439,11 +508,22 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
         writer.write_increment(0, 0.0, None, log)
         history = []
         t, dt, increment = 0.0, dt_nominal, 0
-    while t < 1.0 - 1e-12:
-        dt = min(dt, 1.0 - t)
+    t_final = path.end_time
+    while t < t_final - 1e-12:
+        k = path.stage_of(t)
+        stage_end = k + 1.0
+        dt_nominal = 1.0 / path.increments[k]
+        dt_min = dt_nominal / 2 ** solver_cfg["max increment cuts"]
+        if abs(t - k) < 1e-12:  # a stage starts
+            dt = dt_nominal
+            if path.num_stages > 1:
+                name = f" ({path.names[k]})" if path.names[k] else ""
+                log.line(f"\nstage {k + 1} of {path.num_stages}{name}: {path.increments[k]} "
+                         f"increments, time {k} to {k + 1}")
+        dt = min(dt, stage_end - t)
         cuts = 0
         while True:
-            t_end = t + dt if t + dt < 1.0 - 1e-12 else 1.0
+            t_end = t + dt if t + dt < stage_end - 1e-12 else stage_end
             log.increment_header(t_end)
             try:
                 setup = setup_step(model, t_end, dt, log)
@@ -451,8 +531,8 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
                 break
             except (FloatingPointError, np.linalg.LinAlgError) as exc:
                 if dt / 2 < dt_min * (1 - 1e-9):
-                    if model.body is not None:
-                        model.body.move_to(t)
+                    for body, b in zip(model.bodies, path.body_translation(t)):
+                        body.move_to(b)
                     raise SolverError(
                         f"increment from t = {t:.5e} did not converge at the minimum increment "
                         f"size dt = {dt:.3e} ({exc}); results up to t = {t:.5e} are in {out_dir}"
@@ -462,13 +542,18 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
                 log.cut(str(exc), dt)
         with model.timer("update"):
             update_points(model, setup.system, res.du_local, res.trial)
+            update_friction(model, setup.system.corners, res.contact)
             migrate(model)
         increment += 1
         t = t_end
-        force = res.contact.total_force if res.contact is not None else np.zeros(3)
-        history.append(IncrementRecord(increment, t, dt, res.errors, cuts, comm.allreduce(force)))
+        nb = len(model.bodies)
+        force = (np.array([res.contact.body_force(j) for j in range(nb)]).reshape(nb, 3)
+                 if res.contact is not None else np.zeros((nb, 3)))
+        force = comm.allreduce(force)
+        history.append(IncrementRecord(increment, t, dt, res.errors, cuts, force.sum(axis=0),
+                                       force, path.body_translation(t)))
         writer.rigid_body_row(history[-1])
-        last = t >= 1.0 - 1e-12
+        last = t >= t_final - 1e-12
         with model.timer("output"):
             du_all = res.dist.gather(res.du)
             writer.write_increment(increment, t, du_all, log, last=last, contact=res.contact)

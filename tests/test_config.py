@@ -61,8 +61,13 @@ def test_tutorial_loads_and_defaults_are_filled(tmp_path: Path, tutorial: dict) 
     layer = config["Material"]["layers"][0]
     assert layer["assigned material properties"] == {"E": 1e6, "nu": 0.0, "density": 0.0, "yield stress": 0.0,
                                                         "friction angle": 30.0, "dilation angle": 0.0,
-                                                        "cohesion": 0.0}
+                                                        "cohesion": 0.0, "K0": None}
     rigid = config["Rigid body"]
+    # the new keys keep the tutorial's meaning: placed on top, frictionless, named by its file
+    assert (rigid["name"], rigid["placement"], rigid["friction coefficient"],
+            rigid["tangential penalty factor"]) == ("cube", "on top", 0.0, 1000.0)
+    assert config["Rigid bodies"] is None and config["Stages"] is None
+    assert config["Solver"]["initial stress"] == "none"
     assert rigid["geometry"] == str(tmp_path / "cube.stl")
     assert rigid["prescribed displacement x"] == 0.0
     assert rigid["prescribed displacement z"] == -0.2
@@ -325,7 +330,7 @@ def test_bad_layer_entries(tmp_path: Path, tutorial: dict) -> None:
     tutorial["Material"]["number of layers"] = 2
     assert problems(write_case(tmp_path, tutorial)) == [
         "Material.layers[0].assigned material properties.G: unknown key (expected one of "
-        "'E', 'nu', 'density', 'yield stress', 'friction angle', 'dilation angle', 'cohesion')",
+        "'E', 'nu', 'density', 'yield stress', 'friction angle', 'dilation angle', 'cohesion', 'K0')",
         "Material.layers[0].colour: unknown key (expected one of 'type', 'empirical data', "
         "'depth from', 'depth to', 'assigned material properties')",
         "Material.layers[1]: expected an object {...}, got 7",
@@ -372,6 +377,9 @@ def test_every_default_passes_its_own_check() -> None:
     for path, key in _all_keys(SCHEMA):
         assert key.description, path
         if key.required or key.kind in ("object", "list") or isinstance(key.default, Ref):
+            continue
+        if key.default is None:  # derived from other keys when absent: the text says how
+            assert "absent:" in key.description, path
             continue
         assert loader._check_scalar(key.default, key) == key.default, path
 

@@ -52,6 +52,7 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
     _check_gimp_spacing(config, errors)
     _check_layer_count(config, errors)
     _resolve_paths(config, input_path.parent, errors)
+    _check_bodies_and_stages(config, errors)
     if errors:
         raise InputError("\n".join(errors))
     config["_input_path"] = input_path
@@ -60,6 +61,21 @@ def load_config(path: str | os.PathLike) -> dict[str, Any]:
 
     check_memory(config)  # last: it needs every count checked
     return config
+
+
+def rigid_bodies(config: dict[str, Any]) -> list[dict[str, Any]]:
+    """The rigid body blocks of a loaded config, from ``"Rigid body"`` or ``"Rigid bodies"``
+    (empty when there is none)."""
+    if config.get("Rigid bodies") is not None:
+        return list(config["Rigid bodies"])
+    return [config["Rigid body"]] if config.get("Rigid body") is not None else []
+
+
+def _body_keys(config: dict[str, Any]) -> list[tuple[str, Any]]:
+    """(key path, block) of each rigid body as the user wrote it."""
+    if isinstance(config.get("Rigid bodies"), list):
+        return [(f"Rigid bodies[{i}]", b) for i, b in enumerate(config["Rigid bodies"])]
+    return [("Rigid body", config.get("Rigid body"))] if config.get("Rigid body") is not None else []
 
 
 def resolve_file(name: str | os.PathLike, input_dir: str | os.PathLike, *,
@@ -372,6 +388,64 @@ def _check_layer_count(config: dict[str, Any], errors: list[str]) -> None:
                               "other without gap or overlap)")
 
 
+def _check_bodies_and_stages(config: dict[str, Any], errors: list[str]) -> None:
+    """One of "Rigid body" / "Rigid bodies"; unique names; with Stages, bodies move per stage;
+    the K0 initial stress needs gravity along -z and Hencky-based layers."""
+    if config.get("Rigid body") is not None and config.get("Rigid bodies") is not None:
+        errors.append("Rigid bodies: give either 'Rigid body' (one body) or 'Rigid bodies' "
+                      "(a list), not both")
+        return
+    bodies = _body_keys(config)
+    seen: dict[str, int] = {}
+    for where, rigid in bodies:
+        if not isinstance(rigid, dict):
+            continue
+        if rigid.get("name") is None and _valid(rigid.get("geometry")):
+            stem = Path(str(rigid["geometry"])).stem
+            count = seen.get(stem, 0) + 1
+            rigid["name"] = stem if count == 1 else f"{stem}_{count}"
+        name = rigid.get("name")
+        if isinstance(name, str):
+            if not name.strip() or any(c in name for c in '/\\\0'):
+                errors.append(f"{where}.name: {_show(name)} cannot name output files (empty, or "
+                              "a '/' in it)")
+            elif name in seen and rigid is not None:
+                errors.append(f"{where}.name: {_show(name)} is the name of another rigid body")
+            seen[name] = seen.get(name, 0) + 1
+        if rigid.get("tangential penalty factor") is None and \
+                _valid(rigid.get("normal penalty factor")):
+            rigid["tangential penalty factor"] = rigid["normal penalty factor"]
+    stages = config.get("Stages")
+    if isinstance(stages, list):
+        for where, rigid in bodies:
+            if not isinstance(rigid, dict):
+                continue
+            for a in "xyz":
+                if rigid.get(f"prescribed displacement {a}") not in (0.0, None, _INVALID):
+                    errors.append(f"{where}.prescribed displacement {a}: with 'Stages' each "
+                                  "stage gives the bodies' displacement ('Stages[k].rigid "
+                                  "bodies'); leave this out")
+        for k, stage in enumerate(stages):
+            moves = stage.get("rigid bodies") if isinstance(stage, dict) else None
+            if isinstance(moves, list) and len(moves) > len(bodies):
+                errors.append(f"Stages[{k}].rigid bodies: {len(moves)} entries, but there "
+                              f"{'is' if len(bodies) == 1 else 'are'} {len(bodies)} rigid "
+                              f"bod{'y' if len(bodies) == 1 else 'ies'}")
+    solver = _block(config, "Solver")
+    if solver.get("initial stress") == "K0":
+        g = [solver.get(f"gravity {a}") for a in "xyz"]
+        if _valid(*g) and not (g[0] == 0.0 and g[1] == 0.0 and g[2] < 0.0):
+            errors.append("Solver.initial stress: 'K0' needs gravity along -z ('gravity x' = "
+                          f"'gravity y' = 0, 'gravity z' < 0), got ({g[0]:g}, {g[1]:g}, {g[2]:g})")
+        layers = _block(config, "Material").get("layers")
+        if isinstance(layers, list):
+            for i, lay in enumerate(layers):
+                if isinstance(lay, dict) and lay.get("type") == "NeoHookean":
+                    errors.append(f"Material.layers[{i}].type: 'K0' initial stress needs a "
+                                  "Hencky-based model (Elastic, VonMises, DruckerPrager), "
+                                  "not NeoHookean")
+
+
 def stl_problem(path: str | os.PathLike) -> str | None:
     """Why the STL file ``path`` cannot be a rigid body, or None when it is a closed surface.
 
@@ -474,19 +548,20 @@ def _folder_problem(folder: Path) -> str | None:
 def _resolve_paths(config: dict[str, Any], input_dir: Path, errors: list[str]) -> None:
     """Rigid body geometry -> absolute file path of a closed STL surface; output directory ->
     absolute folder path that is or can be made a folder."""
-    rigid = config.get("Rigid body")
-    if isinstance(rigid, dict) and _valid(rigid.get("geometry")):
+    for where, rigid in _body_keys(config):
+        if not (isinstance(rigid, dict) and _valid(rigid.get("geometry"))):
+            continue
         try:
-            found, message = _locate(rigid["geometry"], input_dir, "Rigid body.geometry")
+            found, message = _locate(rigid["geometry"], input_dir, f"{where}.geometry")
         except ValueError as exc:
-            found, message = None, f"Rigid body.geometry: {exc}"
+            found, message = None, f"{where}.geometry: {exc}"
         if found is None:
             errors.append(message)
         else:
             rigid["geometry"] = str(found)
             problem = stl_problem(found)
             if problem:
-                errors.append(f"Rigid body.geometry: {problem}")
+                errors.append(f"{where}.geometry: {problem}")
     output = _block(config, "Output Data")
     if _valid(output.get("output directory")):
         try:

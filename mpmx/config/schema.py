@@ -116,9 +116,9 @@ def block(description: str, fields: dict[str, Key], default: Any = REQUIRED) -> 
     return Key("object", description, default, fields=fields)
 
 
-def list_of(description: str, item: Key) -> Key:
+def list_of(description: str, item: Key, default: Any = REQUIRED) -> Key:
     """A non-empty JSON list whose entries all follow ``item``."""
-    return Key("list", description, item=item)
+    return Key("list", description, default, item=item)
 
 
 def _xyz(make: Callable[[str], Key], name: str) -> dict[str, Key]:
@@ -134,6 +134,49 @@ MAX_INCREMENTS = 1_000_000
 #: node stays resolved in double precision (and cell counts stay countable).
 MAX_CELLS_FROM_ZERO = 10**9
 FACES = ("neg x-plane", "pos x-plane", "neg y-plane", "pos y-plane", "neg z-plane", "pos z-plane")
+
+#: One rigid body: the ``"Rigid body"`` block, and each entry of ``"Rigid bodies"``.
+RIGID_BODY = block("A rigid body pushed into the material.", {
+    "geometry": path("STL file of the body's surface, looked up beside the input file, "
+                     "then in the package's meshes folder.", suffix=".stl"),
+    "name": text("Name of the body in the log and the output files; absent: the STL file's "
+                 "name without `.stl` (a second body of the same name gets `_2`, ...).", None),
+    "placement": choice("`on top`: the surface is translated vertically so that its lowest "
+                        "point touches the top of the GIMP box (x and y as in the STL file, the "
+                        "tutorial's rule); `as given`: the STL coordinates are used as they are.",
+                        ("on top", "as given"), "on top"),
+    **_xyz(lambda a: number(f"Total {a} displacement of the body over the run, applied in "
+                            "equal increments (without `Stages`; with them, each stage gives "
+                            "the body's displacement).", 0.0, unit="m"),
+           "prescribed displacement"),
+    "normal penalty factor": number("p_f in the contact stiffness eps_N = p_f E (V_p0)^(2/3).",
+                                    50.0, gt=0),
+    "friction coefficient": number("Coulomb friction coefficient mu between the body and the "
+                                   "GIMP corners (0: frictionless; a large value such as 10 "
+                                   "makes a rough, no-slip interface).", 0.0, ge=0),
+    "tangential penalty factor": number("p_T in the stick stiffness eps_T = p_T E (V_p0)^(2/3); "
+                                        "absent: the normal penalty factor.", None, gt=0),
+}, default=None)
+
+#: One entry of ``"Stages"``.
+STAGE = block("One stage of the loading, ramped linearly over its increments from where the "
+              "previous stage ended.", {
+    "name": text("A label for the log.", ""),
+    "number of increments": integer("Load increments of the stage; absent: the `Solver` "
+                                    "`number of increments`.", None, ge=1, le=MAX_INCREMENTS),
+    "gravity factor": number("Multiple of `Solver` `gravity` reached at the end of the stage "
+                             "(ramped from its value at the stage start); absent: that of the "
+                             "previous stage (1 for the first).", None, ge=0),
+    "traction factor": number("Multiple of `Solver` `traction` reached at the end of the stage; "
+                              "absent: that of the previous stage (1 for the first).", None, ge=0),
+    "rigid bodies": list_of("The displacement of each rigid body during the stage, in the order "
+                            "of the bodies; bodies not listed stay where they are.",
+                            block("One body's motion in the stage.", {
+                                **_xyz(lambda a: number(f"{a} displacement of the body during "
+                                                        "the stage.", 0.0, unit="m"),
+                                       "displacement"),
+                            }), default=None),
+})
 
 # ------------------------------------------------------------------------------------------
 # The schema: block -> key -> Key.
@@ -195,18 +238,14 @@ SCHEMA: dict[str, Key] = {
                 "dilation angle": number("Drucker-Prager dilation angle psi (non-associated flow; "
                                          "psi = phi is associated).", 0.0, unit="degree", ge=0, lt=90),
                 "cohesion": number("Drucker-Prager cohesion c.", 0.0, unit="Pa", ge=0),
+                "K0": number("Ratio of horizontal to vertical effective stress for `initial "
+                             "stress` `K0`; absent: nu / (1 - nu).", None, gt=0),
             }),
         })),
     }),
-    "Rigid body": block("A rigid body pushed into the material.", {
-        "geometry": path("STL file of the body's surface, looked up beside the input file, "
-                         "then in the package's meshes folder.", suffix=".stl"),
-        **_xyz(lambda a: number(f"Total {a} displacement of the body over the run, applied in "
-                                "equal increments.", 0.0, unit="m"),
-               "prescribed displacement"),
-        "normal penalty factor": number("p_f in the contact stiffness eps_N = p_f E (V_p0)^(2/3).",
-                                        50.0, gt=0),
-    }, default=None),
+    "Rigid body": RIGID_BODY,
+    "Rigid bodies": list_of("Several rigid bodies, each a block as `Rigid body` (use one of the "
+                            "two keys, not both).", RIGID_BODY, default=None),
     "Solver": block("The load stepping and the Newton-Raphson iterations.", {
         "solve type": choice("Only quasi-static analysis for now.", ("static",)),
         "load type": choice("What drives the problem: the rigid body's prescribed displacement, "
@@ -221,6 +260,11 @@ SCHEMA: dict[str, Key] = {
         **_xyz(lambda a: number(f"Uniform nominal traction along {a} on the `traction plane` face, "
                                 "a dead load ramped with the pseudo-time.", 0.0, unit="Pa"),
                "traction"),
+        "initial stress": choice("`K0`: the GIMPs start in the geostatic state of horizontally "
+                                 "layered ground under the full gravity (sigma_zz = -integral "
+                                 "of rho g from the top of the GIMP box, sigma_xx = sigma_yy = "
+                                 "K0 sigma_zz per layer) and gravity is on from the start; "
+                                 "`none`: stress free.", ("none", "K0"), "none"),
         "number of increments": integer("Load increments over the run (pseudo-time step "
                                         "1 / number).", ge=1, le=MAX_INCREMENTS),
         "tolerance": number("Newton converges when |residual| / |reference force| falls "
@@ -238,6 +282,11 @@ SCHEMA: dict[str, Key] = {
                                       "(the smallest increment is 1 / (number of increments "
                                       "x 2^cuts)).", 8, ge=0, le=40),
     }),
+    "Stages": list_of("The loading in stages, run in order (e.g. gravity first, then the rigid "
+                      "body pushed in). Absent: one stage of `Solver` `number of increments` "
+                      "with gravity, traction and each body's `prescribed displacement` ramped "
+                      "from 0 to their full value. Pseudo-time runs from k - 1 to k in stage k.",
+                      STAGE, default=None),
     "Output Data": block("What is written, and where.", {
         "vtu data": choice("Write the GIMPs and the mesh as VTU files.", YES_NO, "yes"),
         "vtk data": choice("Write the rigid body as VTK files.", YES_NO, "yes"),
@@ -312,8 +361,10 @@ def _default_md(key: Key) -> str:
         return "**required**"
     if isinstance(key.default, Ref):
         return f"= {key.default.block} `{key.default.key}`"
-    if key.kind == "object":
+    if key.kind in ("object", "list"):
         return "absent: none" if key.default is None else "absent: all defaults"
+    if key.default is None:
+        return "absent: see description"
     if isinstance(key.default, str):
         return f'`"{key.default}"`'
     return f"`{_fmt(key.default)}`"
@@ -361,6 +412,17 @@ def _table(title: str, key: Key) -> list[str]:
     return lines
 
 
+def _list_section(title: str, key: Key) -> list[str]:
+    """A top-level list: its description, then the table of one entry (unless an entry is
+    a block documented under another name)."""
+    same = [name for name, other in SCHEMA.items() if other is key.item]
+    if same:
+        return [f"## {title}", "", key.description + f" Optional; each entry is a `{same[0]}` "
+                "block (see there).", ""]
+    lines = [f"## {title}", "", key.description + " Optional list; when absent, there is none.", ""]
+    return lines + _table(f"{title}[]", key.item)[2:]
+
+
 def schema_markdown() -> str:
     """The reference page ``docs/input_format.md``, generated from :data:`SCHEMA`."""
     lines = [
@@ -380,7 +442,10 @@ def schema_markdown() -> str:
         "",
     ]
     for name, key in SCHEMA.items():
-        lines += _table(name, key)
+        if key.kind == "list":
+            lines += _list_section(name, key)
+        else:
+            lines += _table(name, key)
     lines += ["## Checks across keys", ""] + [f"- {c}" for c in CROSS_CHECKS] + [""]
     lines += _memory_md()
     return "\n".join(lines)

@@ -1,14 +1,24 @@
-"""Penalty normal contact at the 8 corners of every GIMP's current domain.
+"""Penalty contact with Coulomb friction at the 8 corners of every GIMP's current domain.
 
 Corner c of GIMP p sits at X_c = x_p + l_p * (+/-1, +/-1, +/-1) at the start of the step and moves
 with the background field: x_c = X_c + sum_v N_v(X_c) du_v. With x_bar the closest point on the
 rigid surface and n its outward normal there, the gap is g = (x_c - x_bar) . n; a corner with
-g < 0 has penetrated and receives the force
+g < 0 has penetrated and receives the normal force
 
-    f_c = -eps_N g n,      eps_N = p_f E_p (V_p0)^(2/3)  [N/m],
+    f_N n,   f_N = -eps_N g >= 0,   eps_N = p_N E_p (V_p0)^(2/3)  [N/m].
 
-spread to the nodes with N_v(X_c). For a flat facet dg/dx_c = n, so its consistent stiffness is
-eps_N n n^T (the curvature term of curved surfaces is zero on a triangulated surface).
+Friction (Laursen's penalty regularisation, an elastic stick and a Coulomb slip law). With the
+tangential force f_T,n of the corner at the end of the previous step (zero for a new contact),
+the body's translation db over the step and P = I - n n^T, the trial tangential force is
+
+    f_tr = P (f_T,n - eps_T (x_c - X_c - db)),   eps_T = p_T E_p (V_p0)^(2/3),
+
+and the return mapping gives f_T = f_tr if |f_tr| <= mu f_N (stick), else mu f_N t with
+t = f_tr / |f_tr| (slip). Each force is spread to the nodes with N_v(X_c). On a flat facet
+dn/dx_c = 0, and the consistent corner stiffness K_c = -d(f_N n + f_T)/dx_c is
+
+    K_c = eps_N n n^T + eps_T P                                       (stick, symmetric)
+    K_c = eps_N n n^T + mu eps_N t n^T + mu f_N eps_T / |f_tr| (P - t t^T)   (slip, non-symmetric)
 """
 from __future__ import annotations
 
@@ -28,29 +38,82 @@ class ContactCorners:
     """GIMP corners kept by the broad phase, with their Q1 basis at the start of the step."""
 
     owner: np.ndarray  # (nc,) GIMP index
+    key: np.ndarray  # (nc,) int64 8 * GIMP id + corner: the corner's name across steps
+    body: np.ndarray  # (nc,) index of the rigid body the corner may touch
     X: np.ndarray  # (nc, 3) start-of-step corner positions
     cell: np.ndarray  # (nc,) structured id of the cell holding the corner
     nodes: np.ndarray  # (nc, 8) structured node ids of the cell holding the corner
     N: np.ndarray  # (nc, 8) Q1 basis of those nodes at the corner
-    eps_N: np.ndarray  # (nc,) penalty stiffness [N/m]
+    eps_N: np.ndarray  # (nc,) normal penalty stiffness [N/m]
+    eps_T: np.ndarray  # (nc,) tangential penalty stiffness [N/m]
+    mu: np.ndarray  # (nc,) friction coefficient
+    f_T_old: np.ndarray  # (nc, 3) tangential force at the end of the previous step [N]
+    db: np.ndarray  # (nc, 3) translation of the corner's body over this step [m]
 
     @property
     def size(self) -> int:
         return self.owner.shape[0]
 
 
-def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, eps_N_gimp: np.ndarray,
-                body: RigidBody, margin: float) -> ContactCorners:
-    """Corners of the GIMP boxes ``x +/- l`` (N, 3) within ``margin`` of ``body``'s bounding box."""
+def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndarray,
+                stiffness: np.ndarray, bodies: list, margins: list, db: np.ndarray,
+                history: list | None = None) -> ContactCorners:
+    """Corners of the GIMP boxes ``x +/- l`` (N, 3) within ``margins[j]`` of the bounding box of
+    ``bodies[j]``. ``stiffness`` (N,): E_p (V_p0)^(2/3) [N/m] per GIMP; ``db`` (n_bodies, 3): the
+    bodies' translation over the step; ``history[j]``: :class:`FrictionHistory` of body j."""
     corners = x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]  # (N, 8, 3)
     flat = corners.reshape(-1, 3)
-    keep = np.flatnonzero(body.near(flat, margin))
+    parts = []
+    for j, body in enumerate(bodies):
+        keep = np.flatnonzero(body.near(flat, margins[j]))
+        parts.append((np.full(keep.size, j), keep))
+    body_idx = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
+    keep = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
     X = flat[keep]
     owner = keep // 8
+    key = 8 * gid[owner].astype(np.int64) + keep % 8
     ijk, xi = grid.locate(X)
     N, _ = q1_basis(xi, grid.h)
-    return ContactCorners(owner=owner, X=X, cell=grid.cell_id(ijk), nodes=grid.cell_nodes(ijk), N=N,
-                          eps_N=eps_N_gimp[owner])
+    pN = np.array([b.normal_penalty for b in bodies])[body_idx]
+    pT = np.array([b.tangential_penalty for b in bodies])[body_idx]
+    mu = np.array([b.friction for b in bodies])[body_idx]
+    f_T_old = np.zeros((keep.size, 3))
+    if history is not None:
+        for j, h in enumerate(history):
+            sel = np.flatnonzero(body_idx == j)
+            if h is not None and sel.size:
+                f_T_old[sel] = h.lookup(key[sel])
+    return ContactCorners(owner=owner, key=key, body=body_idx, X=X, cell=grid.cell_id(ijk),
+                          nodes=grid.cell_nodes(ijk), N=N, eps_N=pN * stiffness[owner],
+                          eps_T=pT * stiffness[owner], mu=mu, f_T_old=f_T_old,
+                          db=np.asarray(db, dtype=float).reshape(-1, 3)[body_idx])
+
+
+@dataclass
+class FrictionHistory:
+    """Tangential forces of the sticking or slipping corners of one body at the end of the last
+    converged step, replicated on every rank (only corners in contact: a thin surface layer)."""
+
+    keys: np.ndarray  # (k,) sorted corner keys
+    f_T: np.ndarray  # (k, 3) [N]
+
+    def lookup(self, keys: np.ndarray) -> np.ndarray:
+        """(n, 3) stored force of ``keys`` (zero for corners not in contact before)."""
+        out = np.zeros((keys.size, 3))
+        if self.keys.size == 0:
+            return out
+        pos = np.clip(np.searchsorted(self.keys, keys), 0, self.keys.size - 1)
+        hit = self.keys[pos] == keys
+        out[hit] = self.f_T[pos[hit]]
+        return out
+
+    @classmethod
+    def gather(cls, comm, keys: np.ndarray, f_T: np.ndarray) -> "FrictionHistory":
+        """Combine every rank's corners (collective)."""
+        all_keys = np.concatenate(comm.allgather(keys)) if comm.size > 1 else keys
+        all_f = np.concatenate(comm.allgather(f_T)) if comm.size > 1 else f_T
+        order = np.argsort(all_keys, kind="stable")
+        return cls(keys=all_keys[order], f_T=all_f[order].reshape(-1, 3))
 
 
 @dataclass
@@ -63,24 +126,73 @@ class ContactState:
     force: np.ndarray  # (nc, 3) force on the deformable body at the corner [N]
     active: np.ndarray  # (nc,) bool, penetrating corners
     triangle: np.ndarray  # (nc,) triangle of the rigid surface holding the closest point
+    body: np.ndarray  # (nc,) rigid body index
+    f_T: np.ndarray  # (nc, 3) tangential part of ``force`` [N]
+    slip: np.ndarray  # (nc,) bool, active corners on the Coulomb cone
+    stiffness: np.ndarray  # (nc, 3, 3) corner stiffness K_c = -d force / d x_c [N/m]
+
+    def body_force(self, j: int) -> np.ndarray:
+        """(3,) resultant force of rigid body ``j`` on the deformable body [N]."""
+        return self.force[self.body == j].sum(axis=0)
 
     @property
     def total_force(self) -> np.ndarray:
-        """(3,) resultant force of the rigid body on the deformable body [N]."""
+        """(3,) resultant force of all rigid bodies on the deformable body [N]."""
         return self.force.sum(axis=0)
 
-    def triangle_forces(self, n_triangles: int) -> np.ndarray:
-        """(n_triangles, 3) contact force on each triangle of the rigid surface [N] (the
+    def triangle_forces(self, n_triangles: int, j: int = 0) -> np.ndarray:
+        """(n_triangles, 3) contact force on each triangle of rigid body ``j`` [N] (the
         reaction of the corner forces: minus their sum per triangle)."""
-        return -np.stack([np.bincount(self.triangle, weights=self.force[:, i], minlength=n_triangles)
+        s = self.body == j
+        return -np.stack([np.bincount(self.triangle[s], weights=self.force[s, i], minlength=n_triangles)
                           for i in range(3)], axis=1)
 
 
-def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, body: RigidBody) -> ContactState:
-    """Gaps, normals and penalty forces of the corners for nodal increments ``du_nodes`` (nc, 8, 3)."""
+def coulomb(f_N: np.ndarray, normal: np.ndarray, f_tr: np.ndarray, mu: np.ndarray,
+            eps_N: np.ndarray, eps_T: np.ndarray):
+    """Return mapping onto the Coulomb cone |f_T| <= mu f_N for trial tangential forces ``f_tr``
+    (n, 3) with normal forces ``f_N`` (n,) >= 0 along ``normal`` (n, 3). Returns f_T (n, 3), slip
+    (n,) and the tangential part of the corner stiffness -d f_T / d x_c (n, 3, 3)."""
+    P = np.eye(3) - normal[:, :, None] * normal[:, None, :]
+    norm = np.linalg.norm(f_tr, axis=1)
+    limit = mu * f_N
+    slip = norm > limit
+    safe = np.where(slip, norm, 1.0)
+    t = f_tr / safe[:, None]
+    f_T = np.where(slip[:, None], limit[:, None] * t, f_tr)
+    K_stick = eps_T[:, None, None] * P
+    K_slip = ((mu * eps_N)[:, None, None] * t[:, :, None] * normal[:, None, :]
+              + (limit * eps_T / safe)[:, None, None] * (P - t[:, :, None] * t[:, None, :]))
+    return f_T, slip, np.where(slip[:, None, None], K_slip, K_stick)
+
+
+def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, bodies: list) -> ContactState:
+    """Gaps, normals, forces and stiffness of the corners for nodal increments ``du_nodes``
+    (nc, 8, 3)."""
+    nc = corners.size
     x = corners.X + np.einsum("ca,cai->ci", corners.N, du_nodes)
-    closest, normal, triangle = body.closest(x)
+    closest = np.empty((nc, 3)); normal = np.empty((nc, 3)); triangle = np.empty(nc, dtype=np.int64)
+    for j, body in enumerate(bodies):
+        s = np.flatnonzero(corners.body == j)
+        if s.size:
+            closest[s], normal[s], triangle[s] = body.closest(x[s])
     gap = np.einsum("ci,ci->c", x - closest, normal)
     active = gap < 0.0
-    force = np.where(active[:, None], -(corners.eps_N * gap)[:, None] * normal, 0.0)
-    return ContactState(x=x, gap=gap, normal=normal, force=force, active=active, triangle=triangle)
+    f_N = np.where(active, -corners.eps_N * gap, 0.0)
+    force = f_N[:, None] * normal
+    stiffness = np.zeros((nc, 3, 3))
+    stiffness[active] = (corners.eps_N[active, None, None] * normal[active, :, None]
+                         * normal[active, None, :])
+    f_T = np.zeros((nc, 3))
+    slip = np.zeros(nc, dtype=bool)
+    fric = np.flatnonzero(active & (corners.mu > 0.0))
+    if fric.size:
+        n = normal[fric]
+        u = corners.f_T_old[fric] - corners.eps_T[fric, None] * (x[fric] - corners.X[fric] - corners.db[fric])
+        f_tr = u - np.einsum("ci,ci->c", u, n)[:, None] * n
+        f_T[fric], slip[fric], K_T = coulomb(f_N[fric], n, f_tr, corners.mu[fric],
+                                             corners.eps_N[fric], corners.eps_T[fric])
+        force[fric] += f_T[fric]
+        stiffness[fric] += K_T
+    return ContactState(x=x, gap=gap, normal=normal, force=force, active=active, triangle=triangle,
+                        body=corners.body, f_T=f_T, slip=slip, stiffness=stiffness)

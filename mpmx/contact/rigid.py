@@ -13,20 +13,37 @@ BRUTE_FORCE_FACES = 64
 
 
 class RigidBody:
-    """A closed triangulated surface moved rigidly by a prescribed translation.
+    """A closed triangulated surface moved rigidly by a prescribed translation, with its contact
+    parameters (penalty factors p_N, p_T and the Coulomb friction coefficient mu).
 
-    The surface is kept at its placed (initial) position; a query at time ``t`` shifts the points
-    by minus the body's translation instead of moving the surface, so trimesh's BVH is built once.
+    The surface is kept at its placed (initial) position; a query shifts the points by minus the
+    body's current translation instead of moving the surface, so trimesh's BVH is built once.
     """
 
-    def __init__(self, surface: trimesh.Trimesh, total_displacement, name: str = "rigid body"):
+    def __init__(self, surface: trimesh.Trimesh, name: str = "rigid body", normal_penalty: float = 50.0,
+                 tangential_penalty: float | None = None, friction: float = 0.0):
         self.surface = surface
-        self.total_displacement = np.asarray(total_displacement, dtype=float)
         self.name = name
+        self.normal_penalty = float(normal_penalty)
+        self.tangential_penalty = float(normal_penalty if tangential_penalty is None else tangential_penalty)
+        self.friction = float(friction)
         self.translation = np.zeros(3)  # current rigid translation from the placed position
 
     @classmethod
-    def from_stl(cls, path: str | Path, total_displacement, key: str = "Rigid body.geometry"):
+    def from_block(cls, block: dict, top_z: float, key: str = "Rigid body") -> "RigidBody":
+        """The body of one validated ``"Rigid body"`` block, placed by its ``placement`` rule
+        (``on top``: lowest point on the top ``top_z`` of the GIMP box)."""
+        body = cls.from_stl(block["geometry"], key=f"{key}.geometry", name=block.get("name"))
+        body.normal_penalty = float(block["normal penalty factor"])
+        tp = block.get("tangential penalty factor")
+        body.tangential_penalty = float(body.normal_penalty if tp is None else tp)
+        body.friction = float(block.get("friction coefficient", 0.0))
+        if block.get("placement", "on top") == "on top":
+            body.place_on_top(top_z)
+        return body
+
+    @classmethod
+    def from_stl(cls, path: str | Path, key: str = "Rigid body.geometry", name: str | None = None):
         path = Path(path)
         try:
             surface = trimesh.load(path, force="mesh")
@@ -39,16 +56,16 @@ class RigidBody:
             raise InputError(f"{key}: {path} is not a closed surface (not watertight)")
         if surface.volume < 0:
             surface.invert()
-        return cls(surface, total_displacement, name=path.stem)
+        return cls(surface, name=name or path.stem)
 
     def place_on_top(self, top_z: float) -> None:
         """Translate the surface vertically so its lowest point sits at ``top_z`` (x, y as given)."""
         shift = np.array([0.0, 0.0, top_z - self.surface.bounds[0, 2]])
         self.surface.apply_translation(shift)
 
-    def move_to(self, t: float) -> None:
-        """Place the body at pseudo-time ``t`` in [0, 1] of its ramped prescribed displacement."""
-        self.translation = t * self.total_displacement
+    def move_to(self, translation) -> None:
+        """Place the body at ``translation`` (3,) [m] from its placed position."""
+        self.translation = np.asarray(translation, dtype=float).copy()
 
     @property
     def vertices(self) -> np.ndarray:

@@ -110,7 +110,7 @@ class LinearSolver:
 
     ``kind``: ``"mumps"`` / ``"superlu_dist"`` / ``"petsc-lu"`` (direct; petsc-lu is serial
     only), ``"cg-gamg"`` (conjugate gradients with smoothed-aggregation AMG, for large problems
-    with a symmetric tangent: elastic, frictionless), ``"auto"``: a direct solver (MUMPS if PETSc
+    with a symmetric tangent; GMRES instead of CG when ``symmetric`` is False), ``"auto"``: a direct solver (MUMPS if PETSc
     has it, else superlu_dist in parallel and PETSc LU in serial) up to ``AUTO_DIRECT_MAX_DOFS``
     dofs, CG + GAMG beyond (measured on a 24^3-cell cube, 46,875 dofs: MUMPS 19 s, CG + GAMG
     2.4 s per solve); should CG fail to converge, that solve is redone by the direct solver.
@@ -118,8 +118,9 @@ class LinearSolver:
 
     AUTO_DIRECT_MAX_DOFS = 30_000
 
-    def __init__(self, comm: MPI.Comm, kind: str = "auto", num_dofs: int = 0):
+    def __init__(self, comm: MPI.Comm, kind: str = "auto", num_dofs: int = 0, symmetric: bool = True):
         self.comm = comm
+        self.symmetric = symmetric  # False (friction, non-associated flow): GMRES instead of CG
         self.fallback = None
         if kind == "auto":
             direct = "mumps" if PETSc.Sys.hasExternalPackage("mumps") else (
@@ -135,7 +136,9 @@ class LinearSolver:
         self.kind = kind
         self.ksp = PETSc.KSP().create(self.comm)
         if kind == "cg-gamg":
-            self.ksp.setType("cg")
+            self.ksp.setType("cg" if self.symmetric else "gmres")
+            if not self.symmetric:
+                self.ksp.setGMRESRestart(200)
             self.ksp.getPC().setType("gamg")
             self.ksp.setTolerances(rtol=1e-12, atol=1e-50, max_it=10000)
         else:

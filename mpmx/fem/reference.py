@@ -198,8 +198,7 @@ def _flat_bottom_footprint(config: dict, top_z: float):
 
     rb = config["Rigid body"]
     disp = [rb.get(f"prescribed displacement {a}", 0.0) for a in "xyz"]
-    body = RigidBody.from_stl(rb["geometry"], disp)
-    body.place_on_top(top_z)
+    body = RigidBody.from_block(rb, top_z)
     V, T = body.vertices, body.faces
     tri = V[T]  # (nf, 3, 3)
     span = float(np.ptp(V, axis=0).max())

@@ -37,6 +37,11 @@ class DruckerPrager(IsotropicElastic):
     c: float = 0.0
 
     @property
+    def symmetric_tangent(self) -> bool:
+        """Non-associated flow (psi != phi) makes the consistent tangent non-symmetric."""
+        return self.psi == self.phi
+
+    @property
     def cone(self) -> tuple[float, float, float]:
         """(alpha, beta, k) of the compression-matched cone."""
         sp, ss = np.sin(np.radians(self.phi)), np.sin(np.radians(self.psi))

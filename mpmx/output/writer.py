@@ -4,7 +4,10 @@
                     ``displacement`` (the converged increment of step n; the mesh is then reset)
 ``mpDataV_<n>.vtu`` each GIMP drawn as its current box: ``displacement`` (from the initial
                     position), ``cauchy stress``, ``volume``, ``deformation gradient``, ``id``
-``rbData_<n>.vtk``  the rigid body surface at its current place
+``rbData_<n>.vtk``  the rigid body surface at its current place, with ``contact force`` per
+                    triangle (several bodies: ``rbData_<name>_<n>.vtk``)
+``rigid_body.csv``  per increment: time, displacement and force on the body (several bodies:
+                    ``rigid_body_<name>.csv``), and its force-displacement plot ``.png``
 ``*.pvd``           one collection per series, so ParaView shows pseudo-time
 ``cube_summary.csv`` with ``"text data": "contact cube"``: one row appended per run
 
@@ -49,12 +52,22 @@ class OutputWriter:
         self.cfg = output_cfg
         self.model = model
         self.vtu = output_cfg.get("vtu data", "yes") == "yes"
-        self.vtk = output_cfg.get("vtk data", "yes") == "yes" and model.body is not None
+        self.vtk = output_cfg.get("vtk data", "yes") == "yes" and bool(model.bodies)
         self.every = int(output_cfg.get("output every", 1))
         self.csv = output_cfg.get("csv data", "no") == "yes"
-        self.files: dict[str, list[Path]] = {"Octree": [], "mpDataV": [], "rbData": [], "mpData": []}
+        self.files: dict[str, list[Path]] = {"Octree": [], "mpDataV": [], "mpData": [],
+                                             **{self.rb_series(j): [] for j in range(len(model.bodies))}}
+        if not model.bodies:
+            self.files["rbData"] = []
         self._series: dict[str, PVDCollection] = {}
         self._mesh = model.background.structured_mesh() if self.vtu else None
+
+    def body_tag(self, j: int) -> str:
+        """File name part of rigid body ``j``: empty for a single body, ``_<name>`` otherwise."""
+        return "" if len(self.model.bodies) == 1 else f"_{self.model.bodies[j].name}"
+
+    def rb_series(self, j: int) -> str:
+        return f"rbData{self.body_tag(j)}"
 
     def _series_for(self, name: str) -> PVDCollection:
         if name not in self._series:
@@ -79,11 +92,12 @@ class OutputWriter:
 
         model = self.model
         st = gather_state(model) if (self.vtu or self.csv) else None
-        tri_force = None
-        if self.vtk:  # contact force per triangle of the rigid surface, summed over ranks
-            nf = len(model.body.faces)
-            local = contact.triangle_forces(nf) if contact is not None else np.zeros((nf, 3))
-            tri_force = model.background.comm.allreduce(local)
+        tri_force = []
+        if self.vtk:  # contact force per triangle of each rigid surface, summed over ranks
+            for j, body in enumerate(model.bodies):
+                nf = len(body.faces)
+                local = contact.triangle_forces(nf, j) if contact is not None else np.zeros((nf, 3))
+                tri_force.append(model.background.comm.allreduce(local))
         fill = global_fill(model) if self.vtu else None
         if model.background.comm.rank != 0:
             return
@@ -109,10 +123,12 @@ class OutputWriter:
                 "material": st.material.astype(np.int32)})
             self._series_for("mpDataV").add(time, path)
         if self.vtk:
-            path = self._record("rbData", n, time, ".vtk")
-            write_rigid_body(path, model.body.vertices, model.body.faces,
-                             cell_data={"contact force": tri_force})
-            self._series_for("rbData").add(time, path)
+            for j, body in enumerate(model.bodies):
+                name = self.rb_series(j)
+                path = self._record(name, n, time, ".vtk")
+                write_rigid_body(path, body.vertices, body.faces,
+                                 cell_data={"contact force": tri_force[j]})
+                self._series_for(name).add(time, path)
         log.storage_done()
 
     def state_dict(self) -> dict:
@@ -129,23 +145,28 @@ class OutputWriter:
                 self._series[name] = PVDCollection(self.out_dir / f"{name}.pvd", entries)
 
     def rigid_body_row(self, record) -> None:
-        """Append increment, time, displacement and force on the rigid body to rigid_body.csv
-        (rank 0; the force is minus the contact force on the deformable body)."""
-        body = self.model.body
-        if body is None or self.model.background.comm.rank != 0:
+        """Append increment, time, displacement and force on each rigid body to its
+        rigid_body.csv (rank 0; the force is minus the contact force on the deformable body)."""
+        if not self.model.bodies or self.model.background.comm.rank != 0:
             return
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        path = self.out_dir / "rigid_body.csv"
-        if record.increment == 1 and path.exists():
-            path.unlink()  # a new run starts a new table
-        append_csv_row(path, RIGID_BODY_COLUMNS, [record.increment, record.time,
-                                                  *map(float, body.translation),
-                                                  *map(float, -record.contact_force)])
-        self.files["rigid_body"] = [path]
+        for j, body in enumerate(self.model.bodies):
+            path = self.out_dir / f"rigid_body{self.body_tag(j)}.csv"
+            if record.increment == 1 and path.exists():
+                path.unlink()  # a new run starts a new table
+            append_csv_row(path, RIGID_BODY_COLUMNS, [record.increment, record.time,
+                                                      *map(float, record.translation[j]),
+                                                      *map(float, -record.body_forces[j])])
+            self.files.setdefault("rigid_body", [])
+            if path not in self.files["rigid_body"]:
+                self.files["rigid_body"].append(path)
 
     def plot_rigid_body(self) -> None:
-        """rigid_body.png: force on the rigid body against its displacement (rank 0)."""
-        path = self.out_dir / "rigid_body.csv"
+        """rigid_body.png (one per body): force on the body against its displacement (rank 0)."""
+        for j in range(len(self.model.bodies)):
+            self._plot_body(self.out_dir / f"rigid_body{self.body_tag(j)}.csv", self.model.bodies[j].name)
+
+    def _plot_body(self, path: Path, name: str) -> None:
         if self.model.background.comm.rank != 0 or not path.exists():
             return
         import matplotlib
@@ -156,19 +177,26 @@ class OutputWriter:
         t = np.genfromtxt(path, delimiter=",", names=True)
         t = np.atleast_1d(t)
         fig, ax = plt.subplots(figsize=(5, 4))
+        moves = any(np.any(t[f"displacement_{a}"] != 0) for a in "xyz")
         for a in "xyz":
             if np.any(t[f"force_{a}"] != 0):
                 d = -t[f"displacement_{a}"] if a == "z" else t[f"displacement_{a}"]
+                if not moves:  # a fixed body (a base, a wall): force against pseudo-time
+                    d = t["time"]
                 ax.plot(np.r_[0.0, d], np.r_[0.0, t[f"force_{a}"]], marker="o", ms=3, label=f"F_{a}")
-        ax.set_xlabel("rigid body displacement (-z for F_z) [m]")
-        ax.set_ylabel("force on the rigid body [N]")
+        ax.set_xlabel("rigid body displacement (-z for F_z) [m]" if moves else "pseudo-time")
+        ax.set_ylabel(f"force on the rigid body {name} [N]")
         ax.grid(True, alpha=0.3)
-        ax.legend()
+        if ax.lines:
+            ax.legend()
         fig.tight_layout()
-        with atomic_path(self.out_dir / "rigid_body.png") as tmp:
+        png = path.with_suffix(".png")
+        with atomic_path(png) as tmp:
             fig.savefig(tmp, format="png", dpi=120)
         plt.close(fig)
-        self.files["rigid_body_plot"] = [self.out_dir / "rigid_body.png"]
+        self.files.setdefault("rigid_body_plot", [])
+        if png not in self.files["rigid_body_plot"]:
+            self.files["rigid_body_plot"].append(png)
 
     def finish(self, result) -> None:
         """End of run: the summary row for ``"text data": "contact cube"`` (rank 0)."""

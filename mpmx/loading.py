@@ -1,0 +1,86 @@
+"""The load path: gravity, traction and rigid-body translations as functions of pseudo-time.
+
+A run is a sequence of stages (``"Stages"`` in the input; without it, one stage). Stage k
+(k = 1, 2, ...) runs from pseudo-time k - 1 to k in its own number of increments; within it every
+load goes linearly from its value at the stage start to its value at the stage end:
+
+* gravity factor g(t), traction factor s(t): multiples of ``Solver`` ``gravity`` / ``traction``;
+* translation b_j(t) (3,) of rigid body j from its placed position: the sum of its stage
+  displacements so far.
+
+Without stages: one stage, g and s from 0 to 1, b_j from 0 to the body's ``prescribed
+displacement``. With ``"initial stress": "K0"`` gravity is on from the start (g(0) = 1).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class LoadPath:
+    names: list  # (S,) stage labels
+    increments: np.ndarray  # (S,) increments per stage
+    gravity: np.ndarray  # (S + 1,) gravity factor at the stage ends, [0] at t = 0
+    traction: np.ndarray  # (S + 1,)
+    translation: np.ndarray  # (S + 1, n_bodies, 3) body translations at the stage ends [m]
+
+    @property
+    def num_stages(self) -> int:
+        return len(self.names)
+
+    @property
+    def end_time(self) -> float:
+        return float(self.num_stages)
+
+    def stage_of(self, t: float) -> int:
+        """Index (0-based) of the stage that the increment starting at ``t`` belongs to."""
+        return min(int(np.floor(t + 1e-9)), self.num_stages - 1)
+
+    def _at(self, table: np.ndarray, t: float) -> np.ndarray:
+        k = min(int(np.floor(t)), self.num_stages - 1)
+        w = t - k
+        return (1.0 - w) * table[k] + w * table[k + 1]
+
+    def gravity_factor(self, t: float) -> float:
+        return float(self._at(self.gravity, t))
+
+    def traction_factor(self, t: float) -> float:
+        return float(self._at(self.traction, t))
+
+    def body_translation(self, t: float) -> np.ndarray:
+        """(n_bodies, 3) translation of every rigid body at pseudo-time ``t`` [m]."""
+        return self._at(self.translation, t)
+
+    def body_speed(self, t: float) -> np.ndarray:
+        """(n_bodies,) |d b_j / dt| in the stage holding ``t`` [m per unit pseudo-time]."""
+        k = self.stage_of(t)
+        return np.linalg.norm(self.translation[k + 1] - self.translation[k], axis=-1)
+
+
+def load_path(config: dict, bodies: list) -> LoadPath:
+    """The load path of a validated config; ``bodies``: its rigid body blocks, in order."""
+    solver = config["Solver"]
+    g0 = 1.0 if solver.get("initial stress", "none") == "K0" else 0.0
+    stages = config.get("Stages")
+    nb = len(bodies)
+    if stages is None:
+        disp = np.array([[b[f"prescribed displacement {a}"] for a in "xyz"] for b in bodies])
+        return LoadPath(names=[""], increments=np.array([solver["number of increments"]]),
+                        gravity=np.array([g0, 1.0]), traction=np.array([0.0, 1.0]),
+                        translation=np.stack([np.zeros((nb, 3)), disp.reshape(nb, 3)]))
+    names, incs, grav, trac, trans = [], [], [g0], [0.0], [np.zeros((nb, 3))]
+    for stage in stages:
+        names.append(stage.get("name", ""))
+        n = stage.get("number of increments")
+        incs.append(int(n) if n is not None else int(solver["number of increments"]))
+        g, s = stage.get("gravity factor"), stage.get("traction factor")
+        grav.append(float(g) if g is not None else (grav[-1] if len(grav) > 1 else 1.0))
+        trac.append(float(s) if s is not None else (trac[-1] if len(trac) > 1 else 1.0))
+        move = np.zeros((nb, 3))
+        for j, m in enumerate(stage.get("rigid bodies") or []):
+            move[j] = [m[f"displacement {a}"] for a in "xyz"]
+        trans.append(trans[-1] + move)
+    return LoadPath(names=names, increments=np.array(incs), gravity=np.array(grav),
+                    traction=np.array(trac), translation=np.stack(trans))
