@@ -251,7 +251,8 @@ class StepSystem:
         contact = None
         with self.timer("contact"):
             if self.corners is not None:
-                contact = narrow_phase(self.corners, du[self.corner_dofs], self.bodies)
+                contact = narrow_phase(self.corners, du[self.corner_dofs], self.bodies,
+                                       predictor=not np.any(du))
                 f_ext += np.bincount(self.corner_dofs.ravel(), minlength=self.num_dofs,
                                      weights=np.einsum("ca,ci->cai", self.corners.N, contact.force).ravel())
                 if tangent:

@@ -44,7 +44,8 @@ def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, 
     if comm.rank == 0:
         for j, h in enumerate(model.friction):
             if h is not None:
-                np.savez(tmp / f"friction_{j}.npz", keys=h.keys, f_T=h.f_T)
+                np.savez(tmp / f"friction_{j}.npz", keys=h.keys, f_T=h.f_T,
+                         slip=h.slip if h.slip is not None else np.zeros(h.keys.size, dtype=bool))
         meta = {
             "format": FORMAT, "increment": increment, "time": t, "dt": dt, "ranks": comm.size,
             "fingerprint": fingerprint(model.config),
@@ -91,5 +92,5 @@ def read_checkpoint(path: Path, model) -> dict:
     for j, h in enumerate(model.friction):  # the corners' friction forces (replicated)
         if h is not None:
             data = np.load(path / f"friction_{j}.npz")
-            model.friction[j] = FrictionHistory(data["keys"], data["f_T"])
+            model.friction[j] = FrictionHistory(data["keys"], data["f_T"], data["slip"])
     return meta

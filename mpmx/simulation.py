@@ -426,11 +426,11 @@ def update_friction(model: Model, corners, contact) -> None:
         if history is None:
             continue
         if contact is None or corners is None:
-            keys, f_T = np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+            keys, f_T, slip = np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0, dtype=bool)
         else:
             s = (contact.body == j) & contact.active
-            keys, f_T = corners.key[s], contact.f_T[s]
-        model.friction[j] = FrictionHistory.gather(comm, keys, f_T)
+            keys, f_T, slip = corners.key[s], contact.f_T[s], contact.slip[s]
+        model.friction[j] = FrictionHistory.gather(comm, keys, f_T, slip)
 
 
 def migrate(model: Model) -> None:

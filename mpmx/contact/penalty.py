@@ -13,7 +13,7 @@ the body's translation db over the step and P = I - n n^T, the trial tangential 
 
     f_tr = P (f_T,n - eps_T (x_c - X_c - db)),   eps_T = p_T E_p (V_p0)^(2/3),
 
-and the return mapping gives f_T = f_tr if |f_tr| <= mu f_N (stick), else mu f_N t with
+and the return mapping gives f_T = f_tr if |f_tr| < mu f_N (stick), else mu f_N t with
 t = f_tr / |f_tr| (slip). Each force is spread to the nodes with N_v(X_c). On a flat facet
 dn/dx_c = 0, and the consistent corner stiffness K_c = -d(f_N n + f_T)/dx_c is
 
@@ -48,6 +48,7 @@ class ContactCorners:
     eps_T: np.ndarray  # (nc,) tangential penalty stiffness [N/m]
     mu: np.ndarray  # (nc,) friction coefficient
     f_T_old: np.ndarray  # (nc, 3) tangential force at the end of the previous step [N]
+    slipped: np.ndarray  # (nc,) bool, the corner slipped at the end of the previous step
     db: np.ndarray  # (nc, 3) translation of the corner's body over this step [m]
 
     @property
@@ -78,14 +79,15 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
     pT = np.array([b.tangential_penalty for b in bodies])[body_idx]
     mu = np.array([b.friction for b in bodies])[body_idx]
     f_T_old = np.zeros((keep.size, 3))
+    slipped = np.zeros(keep.size, dtype=bool)
     if history is not None:
         for j, h in enumerate(history):
             sel = np.flatnonzero(body_idx == j)
             if h is not None and sel.size:
-                f_T_old[sel] = h.lookup(key[sel])
+                f_T_old[sel], slipped[sel] = h.lookup(key[sel])
     return ContactCorners(owner=owner, key=key, body=body_idx, X=X, cell=grid.cell_id(ijk),
                           nodes=grid.cell_nodes(ijk), N=N, eps_N=pN * stiffness[owner],
-                          eps_T=pT * stiffness[owner], mu=mu, f_T_old=f_T_old,
+                          eps_T=pT * stiffness[owner], mu=mu, f_T_old=f_T_old, slipped=slipped,
                           db=np.asarray(db, dtype=float).reshape(-1, 3)[body_idx])
 
 
@@ -96,24 +98,28 @@ class FrictionHistory:
 
     keys: np.ndarray  # (k,) sorted corner keys
     f_T: np.ndarray  # (k, 3) [N]
+    slip: np.ndarray | None = None  # (k,) bool, slipping (None: none)
 
-    def lookup(self, keys: np.ndarray) -> np.ndarray:
-        """(n, 3) stored force of ``keys`` (zero for corners not in contact before)."""
-        out = np.zeros((keys.size, 3))
+    def lookup(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 3) stored force and (n,) slip flag of ``keys`` (zero / False for corners not in
+        contact before)."""
+        out, slip = np.zeros((keys.size, 3)), np.zeros(keys.size, dtype=bool)
         if self.keys.size == 0:
-            return out
+            return out, slip
         pos = np.clip(np.searchsorted(self.keys, keys), 0, self.keys.size - 1)
         hit = self.keys[pos] == keys
         out[hit] = self.f_T[pos[hit]]
-        return out
+        if self.slip is not None:
+            slip[hit] = self.slip[pos[hit]]
+        return out, slip
 
     @classmethod
-    def gather(cls, comm, keys: np.ndarray, f_T: np.ndarray) -> "FrictionHistory":
+    def gather(cls, comm, keys: np.ndarray, f_T: np.ndarray, slip: np.ndarray) -> "FrictionHistory":
         """Combine every rank's corners (collective)."""
-        all_keys = np.concatenate(comm.allgather(keys)) if comm.size > 1 else keys
-        all_f = np.concatenate(comm.allgather(f_T)) if comm.size > 1 else f_T
-        order = np.argsort(all_keys, kind="stable")
-        return cls(keys=all_keys[order], f_T=all_f[order].reshape(-1, 3))
+        if comm.size > 1:
+            keys, f_T, slip = (np.concatenate(comm.allgather(a)) for a in (keys, f_T, slip))
+        order = np.argsort(keys, kind="stable")
+        return cls(keys=keys[order], f_T=f_T[order].reshape(-1, 3), slip=slip[order].astype(bool))
 
 
 @dataclass
@@ -156,7 +162,9 @@ def coulomb(f_N: np.ndarray, normal: np.ndarray, f_tr: np.ndarray, mu: np.ndarra
     P = np.eye(3) - normal[:, :, None] * normal[:, None, :]
     norm = np.linalg.norm(f_tr, axis=1)
     limit = mu * f_N
-    slip = norm > limit
+    # on the cone (a corner that slipped in the last step, before it moves): the slip branch,
+    # whose tangent lets the corner keep sliding; the force is the same on either branch
+    slip = norm >= limit * (1.0 - 1e-10)
     safe = np.where(slip, norm, 1.0)
     t = f_tr / safe[:, None]
     f_T = np.where(slip[:, None], limit[:, None] * t, f_tr)
@@ -166,9 +174,13 @@ def coulomb(f_N: np.ndarray, normal: np.ndarray, f_tr: np.ndarray, mu: np.ndarra
     return f_T, slip, np.where(slip[:, None, None], K_slip, K_stick)
 
 
-def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, bodies: list) -> ContactState:
+def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, bodies: list,
+                 predictor: bool = False) -> ContactState:
     """Gaps, normals, forces and stiffness of the corners for nodal increments ``du_nodes``
-    (nc, 8, 3)."""
+    (nc, 8, 3). ``predictor`` (the first iteration of a step, du = 0): the corners that slipped
+    in the last step get the slip stiffness, so that the predictor lets them keep sliding
+    (their force is the same on either branch up to the change of f_N; only the first
+    Newton matrix differs)."""
     nc = corners.size
     x = corners.X + np.einsum("ca,cai->ci", corners.N, du_nodes)
     closest = np.empty((nc, 3)); normal = np.empty((nc, 3)); triangle = np.empty(nc, dtype=np.int64)
@@ -192,6 +204,17 @@ def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, bodies: list) ->
         f_tr = u - np.einsum("ci,ci->c", u, n)[:, None] * n
         f_T[fric], slip[fric], K_T = coulomb(f_N[fric], n, f_tr, corners.mu[fric],
                                              corners.eps_N[fric], corners.eps_T[fric])
+        if predictor:
+            keep = corners.slipped[fric] & ~slip[fric]
+            if keep.any():
+                k = fric[keep]
+                nk = normal[k]
+                norm = np.linalg.norm(f_T[k], axis=1)
+                t = f_T[k] / np.where(norm > 0, norm, 1.0)[:, None]
+                P = np.eye(3) - nk[:, :, None] * nk[:, None, :]
+                K_T[keep] = ((corners.mu[k] * corners.eps_N[k])[:, None, None] * t[:, :, None] * nk[:, None, :]
+                             + (corners.eps_T[k] * np.minimum(1.0, corners.mu[k] * f_N[k] / np.where(norm > 0, norm, 1.0)))[:, None, None]
+                             * (P - t[:, :, None] * t[:, None, :]))
         force[fric] += f_T[fric]
         stiffness[fric] += K_T
     return ContactState(x=x, gap=gap, normal=normal, force=force, active=active, triangle=triangle,
