@@ -91,3 +91,52 @@ def test_two_layers_under_a_traction(tmp_path):
     assert np.allclose(st.F[st.material == 1, 2, 2], lam[1], rtol=1e-4)
     settlement = L - (0.4 * lam[0] + 0.6 * lam[1])
     assert L - res.final_height == pytest.approx(settlement, rel=1e-5)
+
+
+def test_k0_geostatic_state_of_two_layers_is_in_equilibrium(tmp_path):
+    """Two layers (0.4 m of rho 1800, K0 0.5 over 0.6 m of rho 2200, K0 = nu / (1 - nu) = 3/7):
+    with ``"initial stress": "K0"`` the GIMPs start at sigma_zz = -g int rho, sigma_xx = sigma_yy =
+    K0 sigma_zz, gravity on. One equilibrium increment barely moves them (0.1 % of the settlement
+    of the same column when gravity is ramped from a stress-free start) and keeps the stresses."""
+    rho1, rho2, d1 = 1800.0, 2200.0, 0.4
+
+    def edit(d, k0=True):
+        column(0.1)(d)
+        top = {"type": "Elastic", "depth from": 0.0, "depth to": d1,
+               "assigned material properties": {"E": 1e7, "nu": 0.3, "density": rho1, "K0": 0.5}}
+        low = {"type": "Elastic", "depth from": d1, "depth to": L,
+               "assigned material properties": {"E": 1e7, "nu": 0.3, "density": rho2}}
+        d["Material"] = {"number of layers": 2, "layers": [top, low]}
+        d["Solver"]["initial stress"] = "K0" if k0 else "none"
+    res = mpmx.run(write_input(tmp_path / "k0", edit), quiet=True)
+    st = res.state
+    depth = L - st.X0[:, 2]
+    exact_v = -G * np.where(depth < d1, rho1 * depth, rho1 * d1 + rho2 * (depth - d1))
+    k0 = np.where(depth < d1, 0.5, 0.3 / 0.7)
+    scale = G * (rho1 * d1 + rho2 * (L - d1))
+    err_v = np.max(np.abs(st.sigma[:, 2, 2] - exact_v)) / scale
+    err_h = np.max(np.abs(st.sigma[:, 0, 0] - k0 * exact_v)) / scale
+    print(f"K0 state after the equilibrium increment: sigma_zz error {err_v:.2e}, sigma_xx {err_h:.2e}")
+    assert err_v < 0.02 and err_h < 0.02
+    np.testing.assert_allclose(st.sigma[:, 1, 1], st.sigma[:, 0, 0], rtol=1e-9)
+    u_k0 = np.abs(st.x[:, 2] - st.X0[:, 2]).max()
+    ramped = mpmx.run(write_input(tmp_path / "ramp", lambda d: edit(d, k0=False)), quiet=True)
+    u_ramp = np.abs(ramped.state.x[:, 2] - ramped.state.X0[:, 2]).max()
+    print(f"settlement: K0 start {u_k0:.2e} m, ramped gravity {u_ramp:.2e} m")
+    assert u_ramp > 5e-4 and u_k0 < 1e-3 * u_ramp
+    # ramped gravity gives the elastic K0 = nu / (1 - nu) in both layers, not the given 0.5
+    s = ramped.state
+    upper = (L - s.X0[:, 2] < d1) & (L - s.X0[:, 2] > 0.1)
+    ratio = s.sigma[upper, 0, 0] / s.sigma[upper, 2, 2]
+    assert np.allclose(ratio, 0.3 / 0.7, rtol=0.05)
+
+
+def test_k0_needs_gravity_along_minus_z(tmp_path):
+    from mpmx.config import load_config
+    from mpmx.errors import InputError
+
+    def edit(d):
+        column(0.1)(d)
+        d["Solver"].update({"initial stress": "K0", "gravity z": 0.0, "gravity x": -9.81})
+    with pytest.raises(InputError, match="Solver.initial stress: 'K0' needs gravity along -z"):
+        load_config(write_input(tmp_path, edit))
