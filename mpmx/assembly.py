@@ -10,7 +10,8 @@ Unknown: the nodal displacement increment ``du`` since the start of the step (do
 The matrix pattern. A GIMP couples every node of the cells it overlaps (8 nodes inside one cell,
 27 straddling a cell corner), wider than dolfinx's Q1 pattern. On the structured grid two nodes
 coupled by any GIMP, corner or ghost face are at most 2 nodes apart per axis, so the node-level
-pattern is a boolean table (num_nodes, 125) over the offsets [-2, 2]^3, filled once per step;
+pattern is a boolean table (num_nodes, 125) over the offsets [-2, 2]^3 ((2R+1)^3 in a step where a
+stretched GIMP spans R > 2 cells along an axis), filled once per step;
 its CSR positions are looked up arithmetically per iteration (no sorting, no stored index per
 matrix entry). The matrix is PETSc BAIJ with 3x3 blocks in dolfinx's node (block) numbering.
 """
@@ -32,11 +33,9 @@ from mpmx.timing import Timer
 
 #: GIMPs per chunk of element matrices and material tangents (bounds the working memory).
 CHUNK = 4096
-#: node offsets [-2, 2]^3 coded as 0..124, x fastest: a larger code is a larger structured id.
+#: node offsets [-R, R]^3 coded as 0..(2R+1)^3 - 1, x fastest: a larger code is a larger
+#: structured id. R = 2 unless a GIMP spans more than 2 cells along an axis (a stretched GIMP).
 OFFSET_RANGE = 2
-WIDTH = 2 * OFFSET_RANGE + 1
-CODES = WIDTH**3
-CENTRE = CODES // 2
 
 
 def sum_runs(values: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -50,15 +49,17 @@ def sum_runs(values: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return keys[new_run], S @ values
 
 
-def offset_code(d: np.ndarray) -> np.ndarray:
-    """Code (...) of integer node offsets ``d`` (..., 3) in [-2, 2]^3."""
-    d = d + OFFSET_RANGE
-    return d[..., 0] + WIDTH * (d[..., 1] + WIDTH * d[..., 2])
+def offset_code(d: np.ndarray, reach: int = OFFSET_RANGE) -> np.ndarray:
+    """Code (...) of integer node offsets ``d`` (..., 3) in [-reach, reach]^3."""
+    w = 2 * reach + 1
+    d = d + reach
+    return d[..., 0] + w * (d[..., 1] + w * d[..., 2])
 
 
-def code_offset(code: np.ndarray) -> np.ndarray:
+def code_offset(code: np.ndarray, reach: int = OFFSET_RANGE) -> np.ndarray:
     """Inverse of :func:`offset_code`: (..., 3)."""
-    return np.stack([code % WIDTH, (code // WIDTH) % WIDTH, code // WIDTH**2], axis=-1) - OFFSET_RANGE
+    w = 2 * reach + 1
+    return np.stack([code % w, (code // w) % w, code // w**2], axis=-1) - reach
 
 
 @dataclass
@@ -163,18 +164,21 @@ class StepSystem:
         """Mark the node pairs of stencils with ``offsets`` (s, 3) anchored at ``anchor_node``."""
         m = self.grid.n + 1
         lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])  # (s,) node id shift
-        codes = offset_code(offsets[None, :, :] - offsets[:, None, :])  # (s, s) code of w - u
+        codes = offset_code(offsets[None, :, :] - offsets[:, None, :], self.reach)  # (s, s): w - u
         anchors = np.unique(anchor_node)
         for u in range(len(offsets)):
-            rows = (anchors + lin[u]) * CODES
+            rows = (anchors + lin[u]) * self.codes
             for w in range(len(offsets)):
                 mask[rows + codes[u, w]] = True
 
     def _build_pattern(self) -> None:
         grid, bg = self.grid, self.bg
         n_nodes = grid.num_nodes
+        # node offsets within one stencil reach as far as its cells per axis
+        self.reach = max([OFFSET_RANGE] + [max(g.shape) for g in self.basis.groups])
+        self.codes = CODES = (2 * self.reach + 1) ** 3
         mask = np.zeros(n_nodes * CODES, dtype=bool)
-        mask[bg.owned_nodes * CODES + CENTRE] = True  # diagonal of every owned row (Dirichlet rows)
+        mask[bg.owned_nodes * CODES + CODES // 2] = True  # diagonal of every owned row (Dirichlet rows)
         for g in self.basis.groups:
             self._mark_blocks(mask, self._anchor_node(g.anchor), g.offsets)
         if self.corners is not None:
@@ -183,11 +187,11 @@ class StepSystem:
         if self.ghost is not None:
             grow, gcol, _ = self.ghost
             a, b = bg.block_node[grow // 3], bg.block_node[gcol // 3]
-            ghost_keys = a * CODES + offset_code(grid.node_ijk(b) - grid.node_ijk(a))
+            ghost_keys = a * CODES + offset_code(grid.node_ijk(b) - grid.node_ijk(a), self.reach)
             mask[ghost_keys] = True
         keys = np.flatnonzero(mask)
         a = keys // CODES
-        b = grid.node_id(grid.node_ijk(a) + code_offset(keys % CODES))
+        b = grid.node_id(grid.node_ijk(a) + code_offset(keys % CODES, self.reach))
         # local numbering: touched nodes sorted by global block
         touched = np.unique(np.concatenate([a, b]))
         order_t = np.argsort(bg.node_block[touched])
@@ -217,8 +221,8 @@ class StepSystem:
         """(n, s, s, 9) positions in the BAIJ value array of the stencil blocks [u, w, (i, k)]."""
         m = self.grid.n + 1
         lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
-        codes = offset_code(offsets[None, :, :] - offsets[:, None, :])  # (s, s)
-        pos = self.posmap[((anchor_node[:, None] + lin[None, :]) * CODES)[:, :, None] + codes[None]]
+        codes = offset_code(offsets[None, :, :] - offsets[:, None, :], self.reach)  # (s, s)
+        pos = self.posmap[((anchor_node[:, None] + lin[None, :]) * self.codes)[:, :, None] + codes[None]]
         return pos[..., None].astype(np.int64) * 9 + np.arange(9)
 
     def matrix(self, data: np.ndarray):

@@ -107,3 +107,27 @@ def test_ghost_penalty_vanishes_on_linear_fields_only(tmp_path):
     # only the faces of the cut cell with its 5 neighbours (its top face is on the boundary)
     assert len(bg.ghost_faces(active, partial)) == 5
     assert bg.ghost_entries(active, np.zeros_like(partial), 1e6) is None
+
+
+def test_gimp_spanning_three_cells_widens_the_pattern(tmp_path):
+    """A GIMP stretched over 3 cells along x and z (its stencil nodes 3 apart): the matrix
+    pattern widens to offsets [-3, 3]^3 and the tangent is still the derivative."""
+    model = straddling_model(tmp_path)
+    st = model.state
+    centre = np.argmin(np.linalg.norm(st.x - [0.6, 0.4, 0.6], axis=1))
+    st.l[centre] = [0.35, 0.1, 0.35]  # 0.7 m wide: 3 cells of 0.4 m
+    setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
+    system = setup.system
+    assert system.reach == 3 and max(max(g.shape) for g in system.basis.groups) == 3
+    rng = np.random.default_rng(7)
+    free = np.setdiff1d(np.arange(system.num_dofs), setup.fixed)
+    du = np.zeros(system.num_dofs)
+    du[free] = 1e-4 * rng.normal(size=free.size)
+    K = to_scipy(system.evaluate(du)[3])
+    direction = np.zeros(system.num_dofs)
+    direction[free] = rng.normal(size=free.size)
+    h = 1e-7
+    fd = (system.evaluate(du + h * direction, tangent=False)[0]
+          - system.evaluate(du - h * direction, tangent=False)[0]) / (2 * h)
+    Kd = K @ direction
+    assert np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free]) < 1e-5
