@@ -5,6 +5,12 @@
     pile.stl           a cylinder pile, radius 0.05 m, shaft 1.0 m, 60-degree conical tip
                        (apex angle 60 deg: tip length r / tan 30 deg), tip at the origin
     sphere.stl         a sphere of radius 0.1 m
+    prandtl_strip.stl  the strip footing of examples/strip_footing: B = 1 m wide (x from -0.5 to
+                       0.5: the half x >= 0 is modelled, symmetric about x = 0), 0.3 m along y
+                       (beyond the 0.1 m thick plane-strain slice), 0.2 m high
+    sliding_base.stl   examples/sliding_block's rigid base: x -0.4..2.0, y -0.2..0.4, top at
+    sliding_wall.stl   z = 0.4002 (0.2 mm into the block: in touch from the start), and the
+                       wall x 0.1..0.38, y -0.2..0.4, z 0.45..0.9 (both placed "as given")
 
 mpmx places a rigid body with its lowest point on the top of the deformable body and keeps x, y
 as in the file: the footings are centred on x = y = 0.5, the pile and sphere on x = y = 0.5.
@@ -52,10 +58,20 @@ def make_all(folder: Path = HERE) -> None:
     gmsh.model.add("sphere")
     gmsh.model.occ.addSphere(0.5, 0.5, 0.1, 0.1)
     _export(folder, "sphere.stl", 0.02)
+    for name, lo, hi in (("prandtl_strip", (-0.5, -0.1, 0.0), (0.5, 0.2, 0.2)),
+                         ("sliding_base", (-0.4, -0.2, 0.0), (2.0, 0.4, 0.4002)),
+                         ("sliding_wall", (0.1, -0.2, 0.45), (0.38, 0.4, 0.9))):
+        gmsh.model.add(name)
+        gmsh.model.occ.addBox(*lo, *(b - a for a, b in zip(lo, hi)))
+        _export(folder, f"{name}.stl", 1.0)
     gmsh.finalize()
+
+#: every file make_all writes
+NAMES = ("strip_footing", "square_footing", "pile", "sphere", "prandtl_strip", "sliding_base",
+         "sliding_wall")
 
 
 if __name__ == "__main__":
     make_all()
-    for f in ("strip_footing.stl", "square_footing.stl", "pile.stl", "sphere.stl"):
-        print(f, (HERE / f).stat().st_size, "bytes")
+    for name in NAMES:
+        print(f"{name}.stl", (HERE / f"{name}.stl").stat().st_size, "bytes")

@@ -7,10 +7,10 @@
   mu N it sticks and the base carries exactly that traction.
 """
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
-import trimesh
 from mpi4py import MPI
 
 import mpmx
@@ -103,47 +103,24 @@ def test_frictional_tangent_matches_finite_difference(tmp_path):
 
 
 # ------------------------------------------------------------------------ block on a rigid base
-def _box(path, lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    box = trimesh.creation.box(extents=hi - lo)
-    box.apply_translation((lo + hi) / 2)
-    box.export(path)
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "sliding_block" / "input_data.json"
 
 
-def block_input(folder, push: str, mu: float = MU) -> dict:
-    """A 0.4 x 0.2 x 0.4 m elastic block (h = 0.2 m, 2x2x2 GIMPs per cell) on a rigid base; stage
-    1 ramps its weight, stage 2 pushes it: ``"wall"`` moves a rigid wall 0.1 m in +x, or
-    ``"traction"`` applies a uniform x traction on its left face (0.5 MU N in total, whatever ``mu``)."""
+def block_input(folder, push: str, mu: float = MU) -> Path:
+    """examples/sliding_block: a 0.4 x 0.2 x 0.4 m elastic block (h = 0.2 m, 2x2x2 GIMPs per
+    cell) on a rigid base (meshes/sliding_base.stl, 0.2 mm into the block); stage 1 ramps its
+    weight, stage 2 pushes it: ``"wall"`` moves a rigid wall (meshes/sliding_wall.stl, 0.02 m
+    from the block) 0.1 m in +x, or ``"traction"`` applies a uniform x traction on its left face
+    (0.5 MU N in total, whatever ``mu``)."""
     folder.mkdir(parents=True, exist_ok=True)
-    # the base's top overlaps the block bottom by 2e-4 m: the block touches it from the start
-    _box(folder / "base.stl", (-0.4, -0.2, 0.0), (2.0, 0.4, 0.4 + 2e-4))
-    _box(folder / "wall.stl", (0.1, -0.2, 0.45), (0.38, 0.4, 0.9))
-    data = {
-        "Mesh": {"domain size x": 1.6, "domain size y": 0.2, "domain size z": 1.0, "dx refined": 0.2},
-        "Initial GIMP distribution": {
-            "Initial GIMP distribution x": BLOCK[0], "Initial GIMP distribution y": BLOCK[1],
-            "Initial GIMP distribution z": BLOCK[2], "Initial GIMP distribution origin x": 0.4,
-            "Initial GIMP distribution origin z": 0.4},
-        "Boundary conditions": {"neg y-plane": "roller", "pos y-plane": "roller"},
-        "Material": {"number of layers": 1, "layers": [{
-            "type": "Elastic", "assigned material properties": {"E": 1e6, "nu": 0.3, "density": RHO}}]},
-        "Rigid bodies": [
-            {"geometry": "base.stl", "placement": "as given", "normal penalty factor": 1000,
-             "friction coefficient": mu},
-            {"geometry": "wall.stl", "placement": "as given", "normal penalty factor": 1000}],
-        "Solver": {"solve type": "static", "load type": "gravity", "gravity z": -G,
-                   "number of increments": 4},
-        "Stages": [{"name": "weight", "number of increments": 2, "gravity factor": 1.0}],
-        "Output Data": {"vtu data": "no", "vtk data": "yes"},
-    }
-    if push == "wall":
-        data["Stages"].append({"name": "push", "number of increments": 10,
-                               "rigid bodies": [{}, {"displacement x": 0.1}]})
-    else:
+    data = json.loads(EXAMPLE.read_text())
+    data["Rigid bodies"][0]["friction coefficient"] = mu
+    data["Output Data"] = {"vtu data": "no", "vtk data": "yes"}
+    if push == "traction":
         area = BLOCK[1] * BLOCK[2]
         data["Solver"].update({"traction plane": "neg x-plane", "traction x": 0.5 * MU * WEIGHT / area})
         data["Stages"][0]["traction factor"] = 0.0
-        data["Stages"].append({"name": "push", "number of increments": 4, "traction factor": 1.0})
+        data["Stages"][1] = {"name": "push", "number of increments": 4, "traction factor": 1.0}
     path = folder / "input_data.json"
     path.write_text(json.dumps(data, indent=1))
     return path

@@ -17,17 +17,20 @@ SHAPES = {  # name: (volume [m^3], extent x y z [m])
     "square_footing": (0.016, (0.4, 0.4, 0.1)),
     "pile": (math.pi * 0.05**2 * (1.0 + TIP / 3), (0.1, 0.1, 1.0 + TIP)),
     "sphere": (4 / 3 * math.pi * 0.1**3, (0.2, 0.2, 0.2)),
+    "prandtl_strip": (0.06, (1.0, 0.3, 0.2)),
+    "sliding_base": (2.4 * 0.6 * 0.4002, (2.4, 0.6, 0.4002)),
+    "sliding_wall": (0.28 * 0.6 * 0.45, (0.28, 0.6, 0.45)),
 }
 
 
 @pytest.mark.parametrize("name", SHAPES)
 def test_shapes_are_closed_and_sized(name):
-    body = RigidBody.from_stl(MESHES / f"{name}.stl", (0, 0, -0.1))  # refuses open surfaces
+    body = RigidBody.from_stl(MESHES / f"{name}.stl")  # refuses open surfaces
     volume, extent = SHAPES[name]
     assert body.surface.volume == pytest.approx(volume, rel=0.03)  # faceting of curved faces
     assert np.allclose(np.ptp(body.surface.bounds, axis=0), extent, rtol=0.01, atol=2e-3)
     # outward normals: the lowest face of a flat footing points down
-    if "footing" in name or name == "cube":
+    if "footing" in name or name in ("cube", "prandtl_strip"):
         lowest = body.surface.triangles_center[:, 2].argmin()
         assert body.surface.face_normals[lowest][2] == pytest.approx(-1.0)
 
@@ -43,10 +46,11 @@ def test_pile_tip_is_a_60_degree_cone():
 
 def test_scripts_reproduce_the_files(tmp_path):
     sys.path.insert(0, str(MESHES))
-    from make_shapes import make_all
+    from make_shapes import NAMES, make_all
 
     make_all(tmp_path)
-    for name in ("strip_footing", "square_footing", "pile", "sphere"):
+    assert set(NAMES) <= set(SHAPES)
+    for name in NAMES:
         a = trimesh.load(tmp_path / f"{name}.stl", force="mesh")
         b = trimesh.load(MESHES / f"{name}.stl", force="mesh")
         assert len(a.faces) == len(b.faces) and np.allclose(a.bounds, b.bounds)
