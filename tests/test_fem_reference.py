@@ -9,7 +9,8 @@ from mpmx.config import load_config
 from mpmx.fem.reference import piola_and_tangent, solve_reference
 from mpmx.materials import Hencky, NeoHookean, hencky_update, neohookean_update
 
-from conftest import TUTORIAL
+from conftest import ROOT, TUTORIAL
+from mpmx.errors import InputError
 
 E = 1e6
 
@@ -237,3 +238,16 @@ def test_rigid_body_without_a_flat_face_is_refused(tutorial_config, tmp_path):
     c["Rigid body"]["geometry"] = str(tmp_path / "ball.stl")
     with pytest.raises(InputError, match="flat face"):
         solve_reference(c, increments=1)
+
+
+def test_fem_twin_refuses_what_it_cannot_model(tmp_path):
+    """Several bodies, stages, friction: a clear InputError, not a silently different problem."""
+    import json
+
+    from mpmx.fem.reference import solve_reference
+
+    example = json.loads((ROOT / "examples" / "sliding_block" / "input_data.json").read_text())
+    path = tmp_path / "input_data.json"
+    path.write_text(json.dumps(example))
+    with pytest.raises(InputError, match="Rigid bodies: the FEM twin takes one 'Rigid body'"):
+        solve_reference(path)

@@ -297,6 +297,14 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
     if len(config["Material"]["layers"]) > 1:
         raise InputError("Material.layers: the FEM twin takes one layer; this input has "
                          f"{len(config['Material']['layers'])}")
+    for key, why in (("Rigid bodies", "one 'Rigid body'"), ("Stages", "one stage")):
+        if config.get(key) is not None:
+            raise InputError(f"{key}: the FEM twin takes {why}; compare a simpler input")
+    rb = config.get("Rigid body")
+    if rb is not None and (rb.get("friction coefficient", 0.0) > 0 or rb.get("placement", "on top") != "on top"):
+        raise InputError("Rigid body: the FEM twin takes a frictionless body placed 'on top'")
+    if config.get("Solver", {}).get("initial stress", "none") != "none":
+        raise InputError("Solver.initial stress: the FEM twin starts stress free")
     solver_block = config.get("Solver", {})
     if traction is None and solver_block.get("traction plane", "none") != "none":
         traction = (solver_block["traction plane"], tuple(solver_block[f"traction {a}"] for a in "xyz"))
