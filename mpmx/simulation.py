@@ -319,7 +319,8 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
         body_force = model.path.gravity_factor(t_end) * mass[:, None] * model.gravity[None, :]
     system = StepSystem(model.state, model.materials, basis, bg, ghost, corners, model.bodies,
                         timer=timer, body_force=body_force,
-                        point_forces=traction_forces(model, t_end))
+                        point_forces=traction_forces(model, t_end),
+                        fbar=model.config["Solver"].get("F-bar", "no") == "yes")
     log.contact_sparse()
     with timer("bcs"):  # nodes that no GIMP supports are fixed for the step
         grid = model.grid

@@ -131,3 +131,33 @@ def test_gimp_spanning_three_cells_widens_the_pattern(tmp_path):
           - system.evaluate(du - h * direction, tangent=False)[0]) / (2 * h)
     Kd = K @ direction
     assert np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free]) < 1e-5
+
+
+def test_fbar_tangent_matches_finite_difference(tmp_path):
+    """F-bar (cell-mean dilation): the assembled matrix, with its cell coupling H (x) g, is the
+    derivative of the residual; dropping the coupling breaks it."""
+    model = straddling_model(tmp_path)
+    model.config["Solver"]["F-bar"] = "yes"
+    setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
+    system = setup.system
+    assert system.fbar is not None and system.fbar.num_cells >= 8
+    rng = np.random.default_rng(11)
+    free = np.setdiff1d(np.arange(system.num_dofs), setup.fixed)
+    du = np.zeros(system.num_dofs)
+    du[free] = 1e-3 * rng.normal(size=free.size)
+    r, _, _, K, _, contact = system.evaluate(du)
+    K = to_scipy(K)
+    direction = np.zeros(system.num_dofs)
+    direction[free] = rng.normal(size=free.size)
+    h = 1e-7
+    fd = (system.evaluate(du + h * direction, tangent=False)[0]
+          - system.evaluate(du - h * direction, tangent=False)[0]) / (2 * h)
+    Kd = K @ direction
+    rel = np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free])
+    print(f"F-bar tangent vs finite difference: {rel:.2e}")
+    assert rel < 1e-5, rel
+    # the F-bar stress differs from the plain one (the check is not of the plain tangent)
+    model.config["Solver"]["F-bar"] = "no"
+    f_int = system.evaluate(du, tangent=False)[1]
+    plain = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system.evaluate(du, tangent=False)[1]
+    assert np.linalg.norm((plain - f_int)[free]) > 1e-3 * np.linalg.norm(f_int[free])

@@ -275,6 +275,11 @@ SCHEMA: dict[str, Key] = {
                                "partially filled cells; 0 switches it off. 0.01 keeps the "
                                "Newton matrix conditioned for any fill fraction without "
                                "stiffening bending (see the README).", 0.01, ge=0),
+        "F-bar": choice("`yes`: the stress of each GIMP follows its deformation with the "
+                        "volume change replaced by the mean of its cell (F-bar, Coombs et al. "
+                        "2018), which removes the volumetric locking of isochoric plastic flow "
+                        "(von Mises, undrained clay) and of nearly incompressible elasticity; "
+                        "`no`: each GIMP's own deformation.", YES_NO, "no"),
         "linear solver": choice("Linear solver for the Newton systems; `auto` picks a direct "
                                 "solver that is available.",
                                 ("auto", "mumps", "superlu_dist", "petsc-lu", "cg-gamg"), "auto"),
