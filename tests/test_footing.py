@@ -1,0 +1,54 @@
+"""Rigid rough strip footing on a weightless Tresca (von Mises, plane strain) layer: the limit
+pressure against Prandtl's (2 + pi) s_u (examples/strip_footing).
+
+Half of a B = 1 m footing (symmetry roller at x = 0), a 0.1 m slice with rollers on both y faces
+(plane strain, where von Mises with q_y = sqrt(3) s_u is Tresca with s_u), 2 B wide, 1.5 B deep,
+h = B / 10, 2x2x2 GIMPs per cell, F-bar, friction coefficient 10 (no slip: rough)."""
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mpmx
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "strip_footing" / "input_data.json"
+S_U = 10e3
+AREA = 0.5 * 0.1  # half-width x slice thickness [m^2]
+
+
+@pytest.fixture(scope="module")
+def footing(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("footing")
+    data = json.loads(EXAMPLE.read_text())
+    data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    (folder / "input_data.json").write_text(json.dumps(data))
+    return mpmx.run(folder / "input_data.json", quiet=True)
+
+
+def test_limit_pressure_is_prandtl(footing):
+    rows = list(csv.DictReader(open(footing.output_dir / "rigid_body.csv")))
+    settlement = np.array([-float(r["displacement_z"]) for r in rows])
+    pressure = np.array([float(r["force_z"]) for r in rows]) / AREA
+    prandtl = (2.0 + math.pi) * S_U
+    print("settlement / B, q / s_u:", [(round(s, 4), round(q / S_U, 3)) for s, q in zip(settlement, pressure)])
+    limit = pressure[-1]
+    print(f"limit pressure {limit / S_U:.3f} s_u, Prandtl {prandtl / S_U:.3f} s_u: "
+          f"{100 * (limit / prandtl - 1):+.1f} %")
+    assert limit == pytest.approx(prandtl, rel=0.10)
+    # a plateau: the last quarter of the settlement adds less than 1 %
+    quarter = pressure[settlement >= 0.75 * settlement[-1]]
+    assert (quarter.max() - quarter.min()) < 0.01 * limit
+    # elastic at first: the first increment is well below the limit
+    assert pressure[0] < 0.8 * limit
+    # every GIMP below the footing's edge has yielded, and none is beyond the yield surface (up
+    # to the F-bar volume ratio J_bar / J, which tau = J sigma below does not see: 2 %)
+    st = footing.state
+    tau = st.sigma * (np.linalg.det(st.F))[:, None, None]
+    dev = tau - np.trace(tau, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+    q = np.sqrt(1.5 * np.einsum("pij,pij->p", dev, dev))
+    assert q.max() <= math.sqrt(3) * S_U * 1.02
+    edge = (np.abs(st.X0[:, 0] - 0.5) < 0.1) & (st.X0[:, 2] > 1.3)
+    assert np.all(st.eps_p[edge] > 0)
