@@ -72,6 +72,25 @@ def test_same_answer_on_1_2_3_ranks(tmp_path, case):
     assert len(rows) == 2
 
 
+def test_sliding_block_with_friction_on_2_ranks(tmp_path):
+    """Two rigid bodies, stages and Coulomb friction (the corners' tangential forces are carried
+    across ranks and steps; the block starts on one rank and slides into the other: 24 of its 32
+    GIMPs migrate): the same forces and positions as in serial."""
+    example = Path(__file__).resolve().parents[1] / "examples" / "sliding_block" / "input_data.json"
+    data = json.loads(example.read_text())
+    data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    inp = tmp_path / "input_data.json"
+    inp.write_text(json.dumps(data))
+    res = {}
+    for n in (1, 2):
+        mpirun(n, HERE / "run_case.py", inp, tmp_path / f"out{n}", tmp_path / f"res{n}.json")
+        res[n] = json.loads((tmp_path / f"res{n}.json").read_text())
+    assert res[1]["gids"] == res[2]["gids"]
+    np.testing.assert_allclose(res[2]["body_forces"], res[1]["body_forces"], rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(res[2]["x"], res[1]["x"], rtol=0, atol=1e-10)
+    assert res[1]["body_forces"][-1][0][0] == pytest.approx(-0.3 * 640.0, rel=1e-6)  # mu N on the base
+
+
 def test_migration_keeps_every_gimp_once(tmp_path):
     inp = write_input(tmp_path, larger_variant)
     for n in (2, 3):

@@ -95,6 +95,12 @@ class RigidBody:
         if len(points) == 0:
             return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
         local = points - self.translation
+        lo, hi = self.surface.bounds
+        reach = 1e3 * float(np.max(hi - lo))
+        wild = ~np.all(np.isfinite(local), axis=1) | np.any((local < lo - reach) | (local > hi + reach), axis=1)
+        if wild.any():  # a diverging Newton iterate: let the increment be cut
+            raise FloatingPointError(f"{int(wild.sum())} contact corner(s) moved more than 1000 body "
+                                     f"sizes from the {self.name} (the Newton iterate diverged)")
         if len(self.faces) <= BRUTE_FORCE_FACES:
             closest, tri = self._closest_all_faces(local)
         else:  # trimesh's r-tree candidates, then the exact point-triangle distance
