@@ -264,6 +264,35 @@ BAD = {
     "NUL in output folder": (_set("Output Data", "output directory", "out\0put"),
                              "Output Data.output directory: 'out\\x00put' contains a NUL "
                              "character"),
+    # several bodies, stages, friction, K0
+    "both body keys": (lambda d: d.update({"Rigid bodies": [dict(d["Rigid body"])]}),
+                       "Rigid bodies: give either 'Rigid body' (one body) or 'Rigid bodies'"),
+    "two bodies, one name": (lambda d: d.update({"Rigid bodies": [dict(d.pop("Rigid body"), name="punch"),
+                                                                 dict(geometry="cube.stl", name="punch")]}),
+                             "Rigid bodies[1].name: 'punch' is the name of another rigid body"),
+    "body in a list": (lambda d: d.update({"Rigid bodies": [dict(d.pop("Rigid body"), geometry="nope.stl")]}),
+                       "Rigid bodies[0].geometry: file 'nope.stl' not found"),
+    "negative friction": (_set("Rigid body", "friction coefficient", -0.1),
+                          "Rigid body.friction coefficient: expected a number >= 0, got -0.1"),
+    "bad placement": (_set("Rigid body", "placement", "on the top"),
+                      "Rigid body.placement: expected one of 'on top', 'as given', got 'on the top'"),
+    "displacement with stages": (lambda d: d.update({"Stages": [{"number of increments": 2}]}),
+                                 "Rigid body.prescribed displacement z: with 'Stages' each stage"),
+    "stage moves a missing body": (lambda d: (d["Rigid body"].pop("prescribed displacement z"), d.update(
+        {"Stages": [{"rigid bodies": [{"displacement z": -0.1}, {"displacement z": -0.1}]}]})),
+        "Stages[0].rigid bodies: 2 entries, but there is 1 rigid body"),
+    "stage key misspelt": (lambda d: d.update({"Stages": [{"gravity factr": 1.0}]}),
+                           "Stages[0].gravity factr: unknown key; did you mean 'gravity factor'?"),
+    "empty stages": (lambda d: d.update({"Stages": []}),
+                     "Stages: expected a non-empty list [...], got a list of 0"),
+    "K0 without gravity": (_set("Solver", "initial stress", "K0"),
+                           "Solver.initial stress: 'K0' needs gravity along -z"),
+    "K0 with neo-Hookean": (lambda d: (d["Solver"].update({"initial stress": "K0", "gravity z": -9.81}),
+                                       d["Material"]["layers"][0].update({"type": "NeoHookean"})),
+                            "Material.layers[0].type: 'K0' initial stress needs a Hencky-based model"),
+    "negative K0": (_set_property("K0", -0.5), "Material.layers[0].assigned material properties.K0: "
+                    "expected a number > 0, got -0.5"),
+    "F-bar typo": (_set("Solver", "F-bar", "true"), "Solver.F-bar: expected one of 'yes', 'no'"),
 }
 
 
