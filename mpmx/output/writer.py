@@ -177,14 +177,13 @@ class OutputWriter:
         t = np.genfromtxt(path, delimiter=",", names=True)
         t = np.atleast_1d(t)
         fig, ax = plt.subplots(figsize=(5, 4))
-        moves = any(np.any(t[f"displacement_{a}"] != 0) for a in "xyz")
+        u = np.sqrt(sum(t[f"displacement_{a}"] ** 2 for a in "xyz"))  # distance travelled
+        moves = bool(np.any(u > 0))
+        d = u if moves else t["time"]  # a fixed body (a base, a wall): against pseudo-time
         for a in "xyz":
             if np.any(t[f"force_{a}"] != 0):
-                d = -t[f"displacement_{a}"] if a == "z" else t[f"displacement_{a}"]
-                if not moves:  # a fixed body (a base, a wall): force against pseudo-time
-                    d = t["time"]
                 ax.plot(np.r_[0.0, d], np.r_[0.0, t[f"force_{a}"]], marker="o", ms=3, label=f"F_{a}")
-        ax.set_xlabel("rigid body displacement (-z for F_z) [m]" if moves else "pseudo-time")
+        ax.set_xlabel("rigid body displacement |u| [m]" if moves else "pseudo-time")
         ax.set_ylabel(f"force on the rigid body {name} [N]")
         ax.grid(True, alpha=0.3)
         if ax.lines:
