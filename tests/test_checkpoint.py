@@ -81,3 +81,26 @@ def test_sigterm_leaves_only_complete_files(tmp_path):
     assert 5 <= len(files) < 401
     for f in files:
         assert len(meshio.read(f).cells[0].data) == 64
+
+
+def test_restart_with_stages_and_friction_is_bit_for_bit(tmp_path):
+    """examples/sliding_block restarted in its push stage: the corners' friction forces and
+    slip flags come back from the checkpoint, so the rest of the run is the same bit for bit."""
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "sliding_block" / "input_data.json"
+    data = json.loads(example.read_text())
+    data["Output Data"] = {"vtu data": "no", "vtk data": "no", "checkpoint every": 6}
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "input_data.json").write_text(json.dumps(data))
+    full = mpmx.run(tmp_path / "a" / "input_data.json", quiet=True)
+    ckpt = sorted((tmp_path / "a" / "output").glob("checkpoint_*"))[0]
+    meta = json.loads((ckpt / "meta.json").read_text())
+    assert 1.0 < meta["time"] < 2.0  # inside the push stage, the block sliding
+    assert list(ckpt.glob("friction_0.npz"))
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    again = mpmx.run(tmp_path / "b" / "input_data.json", quiet=True,
+                     restart=tmp_path / "b" / "output" / ckpt.name)
+    assert np.array_equal(again.state.x, full.state.x)
+    assert np.array_equal(again.history[-1].body_forces, full.history[-1].body_forces)
+    assert [h.errors for h in again.history] == [h.errors for h in full.history]
