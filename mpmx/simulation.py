@@ -342,8 +342,12 @@ class NewtonResult:
 
 
 def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
-           timer: Timer | None = None) -> NewtonResult:
-    """Stage 3: Newton-Raphson on the free dofs, error = |r_free| / max(|f_int|, |f_ext|)."""
+           timer: Timer | None = None, line_search: bool = False) -> NewtonResult:
+    """Stage 3: Newton-Raphson on the free dofs, error = |r_free| / max(|f_int|, |f_ext|).
+
+    ``line_search`` (the retry of an increment whose plain Newton iterations did not converge):
+    when a full correction increases the error, the best of 1/2, 1/4, 1/8 of it is taken
+    instead (three residual evaluations); a decreasing error costs nothing."""
     from mpmx.fem import DistributedSystem
 
     system, bg = setup.system, setup.system.bg
@@ -355,9 +359,8 @@ def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: 
     du = dist.vector()
     errors = []
     solve_time = None
-    for it in range(max_iter + 1):
-        du_local = dist.to_local(du)
-        r, f_int, f_ext, K, trial, contact = collective(comm, system.evaluate, du_local)
+
+    def error_at(r, f_int, f_ext):
         r_g, fi_g, fe_g = dist.to_global(r), dist.to_global(f_int), dist.to_global(f_ext)
         ref = max(fi_g.norm(), fe_g.norm())
         res = np.sqrt(comm.allreduce(float(np.sum(r_g.array[free_owned] ** 2))))
@@ -365,6 +368,49 @@ def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: 
         err = res / ref if ref > 0.0 else res
         if not np.isfinite(err):
             raise FloatingPointError("residual is not finite")
+        return r_g, ref, res, err
+
+    step = None  # the last Newton correction (PETSc Vec), for the line search
+
+    def evaluate(tangent=True):
+        """r, f_int, f_ext, K, trial, contact and the error at ``du``; with the line search a
+        failing evaluation (an inverted GIMP, a diverged contact point) is an infinite error."""
+        try:
+            out = collective(comm, system.evaluate, dist.to_local(du), tangent)
+        except FloatingPointError:
+            if not (line_search and step is not None):
+                raise
+            return None, np.inf
+        r_g, ref, res, err = error_at(*out[:3])
+        return (out, r_g, ref, res), err
+
+    for it in range(max_iter + 1):
+        state, err = evaluate()
+        if line_search and step is not None and err > errors[-1]:
+            # the full correction made things worse (contact or slip changing state, plastic
+            # flow): backtrack along it, keep the best of du_prev + a step, a = 1/2, 1/4, 1/8
+            best_a, best_err = 1.0, err
+            for a in (0.5, 0.25, 0.125):
+                du.axpy(-(1.0 - a), step)
+                trial_state, e = evaluate(tangent=False)
+                if trial_state is not None:
+                    trial_state[1].destroy()
+                if e < best_err:
+                    best_a, best_err = a, e
+                du.axpy(1.0 - a, step)
+            if best_a < 1.0:
+                du.axpy(-(1.0 - best_a), step)
+                if state is not None:
+                    state[0][3].destroy(); state[1].destroy()
+                state, err = evaluate()
+        if state is None:
+            raise FloatingPointError("the Newton correction and every fraction of it tried fail "
+                                     "(inverted GIMPs or diverged contact points)")
+        (r, f_int, f_ext, K, trial, contact), r_g, ref, res = state
+        du_local = dist.to_local(du)
+        if step is not None:
+            step.destroy()
+            step = None
         errors.append(err)
         log.iteration(it, err, dt, solve_time)
         if err < tol or (ref == 0.0 and res == 0.0):
@@ -379,7 +425,8 @@ def newton(setup: StepSetup, solver, tol: float, max_iter: int, dt: float, log: 
         r_g.scale(-1.0)
         x = solver.solve(A, r_g, setup.fixed)
         du.axpy(1.0, x)
-        x.destroy(); r_g.destroy()
+        step = x
+        r_g.destroy()
         if comm.size == 1:
             A.destroy()
         solve_time = time.perf_counter() - t0
@@ -523,14 +570,22 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
                          f"increments, time {k} to {k + 1}")
         dt = min(dt, stage_end - t)
         cuts = 0
+        line_search = False
         while True:
             t_end = t + dt if t + dt < stage_end - 1e-12 else stage_end
             log.increment_header(t_end)
             try:
                 setup = setup_step(model, t_end, dt, log)
-                res = newton(setup, solver, tol, max_iter, dt, log, model.timer)
+                res = newton(setup, solver, tol, max_iter, dt, log, model.timer, line_search)
                 break
             except (FloatingPointError, np.linalg.LinAlgError) as exc:
+                if not line_search:
+                    # Newton wandered or overshot (contact, slip or plastic state changing back
+                    # and forth): retry the same increment with a line search before cutting it
+                    line_search = True
+                    log.line(f"increment not converged ({exc}): retrying with a line search")
+                    continue
+                line_search = False
                 if dt / 2 < dt_min * (1 - 1e-9):
                     for body, b in zip(model.bodies, path.body_translation(t)):
                         body.move_to(b)
@@ -559,8 +614,8 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
             du_all = res.dist.gather(res.du)
             writer.write_increment(increment, t, du_all, log, last=last, contact=res.contact)
         res.du.destroy()
-        if cuts:
-            dt = min(2 * dt, dt_nominal)  # grow back after a cut
+        if dt < dt_nominal:  # grow back after a cut: doubled after every converged increment
+            dt = min(2 * dt, dt_nominal)
         if checkpoint_every and increment % checkpoint_every == 0 and not last:
             write_checkpoint(out_dir, model, increment, t, dt, history, writer)
 

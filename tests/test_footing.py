@@ -19,13 +19,18 @@ S_U = 10e3
 AREA = 0.5 * 0.1  # half-width x slice thickness [m^2]
 
 
-@pytest.fixture(scope="module")
-def footing(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("footing")
+def run_footing(folder, mu=None):
     data = json.loads(EXAMPLE.read_text())
     data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    if mu is not None:
+        data["Rigid body"]["friction coefficient"] = mu
     (folder / "input_data.json").write_text(json.dumps(data))
     return mpmx.run(folder / "input_data.json", quiet=True)
+
+
+@pytest.fixture(scope="module")
+def footing(tmp_path_factory):
+    return run_footing(tmp_path_factory.mktemp("footing"))
 
 
 def test_limit_pressure_is_prandtl(footing):
@@ -52,3 +57,17 @@ def test_limit_pressure_is_prandtl(footing):
     assert q.max() <= math.sqrt(3) * S_U * 1.02
     edge = (np.abs(st.X0[:, 0] - 0.5) < 0.1) & (st.X0[:, 2] > 1.3)
     assert np.all(st.eps_p[edge] > 0)
+
+
+def test_footing_that_can_slip_reaches_the_same_limit(tmp_path, footing):
+    """mu = 1: corners at the footing edge slip and stick by turns, the plain Newton iterations
+    wander, and the increments are retried with a line search (before this, the run stalled at
+    1/256 increments). Prandtl's strip limit does not depend on the roughness."""
+    res = run_footing(tmp_path, mu=1.0)
+    assert res.history[-1].time == 1.0
+    limit = res.history[-1].body_forces[0][2] / AREA
+    rough = footing.history[-1].body_forces[0][2] / AREA
+    print(f"limit pressure mu = 1: {-limit / S_U:.3f} s_u, mu = 10: {-rough / S_U:.3f} s_u, "
+          f"{len(res.history)} increments")
+    assert limit == pytest.approx(rough, rel=0.01)
+    assert len(res.history) < 40  # no crawl of cut increments
