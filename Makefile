@@ -6,7 +6,7 @@
 SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
-APT_PACKAGES := python3-dolfinx python3-gmsh python3-meshio python3-matplotlib python3-venv python3-dev libopenblas0-pthread gcc
+APT_PACKAGES := python3-dolfinx python3-gmsh python3-meshio python3-matplotlib python3-numba python3-venv python3-dev libopenblas0-pthread gcc
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 # mpirun as root (containers, CI) needs these; harmless otherwise

@@ -256,6 +256,9 @@ class StepSystem:
             with self.timer("material"):
                 self.fbar.start(self, du, tangent)
         for g, dofs in zip(self.basis.groups, self.group_dofs):
+            if self.compiled:
+                self._gimp_group_compiled(g, dofs, du, trial, f_int, data)
+                continue
             for lo in range(0, g.size, CHUNK):
                 self._gimp_chunk(g, dofs, slice(lo, min(lo + CHUNK, g.size)), du, trial, f_int, data)
         if self.fbar is not None and tangent:
@@ -282,6 +285,45 @@ class StepSystem:
             with self.timer("assembly"):
                 K = self.matrix(data)
         return f_int - f_ext, f_int, f_ext, K, trial, contact
+
+    @property
+    def compiled(self) -> bool:
+        """Use the compiled Hencky kernel (:mod:`mpmx.compiled`): numba present, every material
+        plain Hencky elasticity, no F-bar, and not switched off (``MPMX_COMPILED=0``)."""
+        import os
+
+        from mpmx import compiled
+        from mpmx.materials import Hencky
+
+        return (compiled.AVAILABLE and self.fbar is None and os.environ.get("MPMX_COMPILED", "1") != "0"
+                and all(type(m) is Hencky for m in self.materials))
+
+    def _gimp_group_compiled(self, g: StencilGroup, dofs: np.ndarray, du: np.ndarray,
+                             trial: TrialState, f_int: np.ndarray, data: np.ndarray | None) -> None:
+        """:meth:`_gimp_chunk` for a whole group of Hencky GIMPs, in one compiled pass."""
+        from mpmx.compiled import hencky_group
+
+        idx = g.gimps
+        st = self.state
+        lame = np.array([m.lame for m in self.materials])[st.material[idx]]  # (m, 2)
+        m = idx.size
+        out = [np.empty((m, 3, 3)) for _ in range(5)]  # dF, F, be, tau, sigma
+        J = np.empty(m)
+        grid_m = self.grid.n + 1
+        lin = g.offsets[:, 0] + grid_m[0] * (g.offsets[:, 1] + grid_m[1] * g.offsets[:, 2])
+        codes = offset_code(g.offsets[None, :, :] - g.offsets[:, None, :], self.reach)
+        with self.timer("assembly"):
+            bad = hencky_group(du, dofs, g.gradS, st.be[idx], st.F[idx], st.v[idx],
+                               np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1]),
+                               self._anchor_node(g.anchor).astype(np.int64), lin.astype(np.int64),
+                               codes.astype(np.int64), self.posmap, self.codes, data is not None,
+                               f_int, data if data is not None else np.zeros(0), out[0], out[1], J, *out[2:])
+        if bad >= 0:
+            raise FloatingPointError(f"GIMP {int(st.gid[idx][bad])} inverted (det F <= 0 or a "
+                                     "non-positive eigenvalue of b_e)")
+        trial.dF[idx], trial.F[idx], trial.J[idx] = out[0], out[1], J
+        trial.be[idx], trial.tau[idx], trial.sigma[idx] = out[2], out[3], out[4]
+        trial.deps_p[idx] = 0.0
 
     def _gimp_chunk(self, g: StencilGroup, dofs: np.ndarray, sl: slice, du: np.ndarray,
                     trial: TrialState, f_int: np.ndarray, data: np.ndarray | None) -> None:

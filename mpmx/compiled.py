@@ -1,0 +1,260 @@
+"""Compiled (numba) kernels for the hot loop of a Newton iteration, used when numba is present.
+
+:func:`hencky_group` fuses, GIMP by GIMP, what :meth:`mpmx.assembly.StepSystem._gimp_chunk`
+does with numpy for Hencky elasticity: dF, b_e, its spectral decomposition, the Kirchhoff
+stress, the consistent tangent, the internal force and the element matrix, summed per stencil
+(cell) and added to the BAIJ values. It follows the same formulas (``mpmx/materials/hencky.py``,
+``mpmx/assembly.py``); ``tests/test_compiled.py`` checks that both give the same r and K.
+
+Measured (bench/mpm_vs_fem.py, 32^3 cells, 262,144 GIMPs): material + assembly 1.78 s with numpy.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - numba is a Debian package of the set-up
+    numba = None
+
+AVAILABLE = numba is not None
+
+
+def _njit(f):
+    return numba.njit(cache=True, nogil=True)(f) if numba is not None else f
+
+
+@_njit
+def eigh3(A, w, Q):
+    """Eigenvalues ``w`` (3,) and eigenvectors (columns of ``Q`` (3, 3)) of the symmetric
+    ``A`` (3, 3), by cyclic Jacobi rotations (to round-off)."""
+    a = A.copy()
+    for i in range(3):
+        for j in range(3):
+            Q[i, j] = 1.0 if i == j else 0.0
+    for sweep in range(50):
+        off = a[0, 1] ** 2 + a[0, 2] ** 2 + a[1, 2] ** 2
+        scale = a[0, 0] ** 2 + a[1, 1] ** 2 + a[2, 2] ** 2
+        if off <= 1e-34 * scale or off == 0.0:
+            break
+        for p in range(2):
+            for q in range(p + 1, 3):
+                apq = a[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (a[q, q] - a[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(3):  # a <- J^T a J
+                    akp, akq = a[k, p], a[k, q]
+                    a[k, p] = c * akp - s * akq
+                    a[k, q] = s * akp + c * akq
+                for k in range(3):
+                    apk, aqk = a[p, k], a[q, k]
+                    a[p, k] = c * apk - s * aqk
+                    a[q, k] = s * apk + c * aqk
+                for k in range(3):
+                    qkp, qkq = Q[k, p], Q[k, q]
+                    Q[k, p] = c * qkp - s * qkq
+                    Q[k, q] = s * qkp + c * qkq
+    for i in range(3):
+        w[i] = a[i, i]
+
+
+@_njit
+def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, ncodes,
+                 tangent, f_int, data, dF_out, F_out, J_out, be_out, tau_out, sigma_out):
+    """One stencil group of Hencky GIMPs (sorted by anchor); see the module docstring.
+
+    Inputs per GIMP p (m of them): ``dofs`` (m, s, 3) local dofs of its stencil, ``gradS``
+    (m, s, 3), ``be_n``, ``F_n`` (m, 3, 3), ``v_n`` (m,) start-of-step volume, ``lam``, ``mu``
+    (m,) Lame constants, ``anchor`` (m,) structured node of the stencil's first node; the
+    stencil's node shifts ``lin`` (s,) and pattern codes ``codes`` (s, s); ``posmap`` and
+    ``ncodes`` of the step's pattern. Adds to ``f_int`` and (``tangent``) ``data``; writes the
+    trial state. Returns the index of the first inverted GIMP or -1.
+    """
+    m, s = dofs.shape[0], dofs.shape[1]
+    buf = np.zeros((s, s, 3, 3))
+    dF = np.empty((3, 3)); be = np.empty((3, 3)); tmp = np.empty((3, 3))
+    w = np.empty(3); Q = np.empty((3, 3)); inv = np.empty((3, 3))
+    gx = np.empty((s, 3)); a = np.empty((3, 3, 3, 3)); T = np.empty((s, 3, 3, 3))
+    Nq = np.empty((3, 3, 3)); tau_p = np.empty(3); dtl = np.empty((3, 3))
+    current = -1
+    for p in range(m):
+        # dF = I + sum_s du_s (x) grad S_s
+        for i in range(3):
+            for j in range(3):
+                dF[i, j] = 1.0 if i == j else 0.0
+        for k in range(s):
+            for i in range(3):
+                u = du[dofs[p, k, i]]
+                for j in range(3):
+                    dF[i, j] += u * gradS[p, k, j]
+        # F = dF F_n, J = det F
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += dF[i, k] * F_n[p, k, j]
+                F_out[p, i, j] = acc
+                dF_out[p, i, j] = dF[i, j]
+        Fp = F_out[p]
+        J = (Fp[0, 0] * (Fp[1, 1] * Fp[2, 2] - Fp[1, 2] * Fp[2, 1])
+             - Fp[0, 1] * (Fp[1, 0] * Fp[2, 2] - Fp[1, 2] * Fp[2, 0])
+             + Fp[0, 2] * (Fp[1, 0] * Fp[2, 1] - Fp[1, 1] * Fp[2, 0]))
+        if J <= 0.0:
+            return p
+        J_out[p] = J
+        # b_e = dF b_e,n dF^T (symmetrised)
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += dF[i, k] * be_n[p, k, j]
+                tmp[i, j] = acc
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += tmp[i, k] * dF[j, k]
+                be[i, j] = acc
+        for i in range(3):
+            for j in range(i + 1, 3):
+                x = 0.5 * (be[i, j] + be[j, i])
+                be[i, j] = x
+                be[j, i] = x
+        eigh3(be, w, Q)
+        if w[0] <= 0.0 or w[1] <= 0.0 or w[2] <= 0.0:
+            return p
+        tr = 0.5 * (np.log(w[0]) + np.log(w[1]) + np.log(w[2]))
+        for c in range(3):
+            tau_p[c] = lam[p] * tr + 2.0 * mu[p] * 0.5 * np.log(w[c])
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for c in range(3):
+                    acc += Q[i, c] * tau_p[c] * Q[j, c]
+                tau_out[p, i, j] = acc
+                sigma_out[p, i, j] = acc / J
+                be_out[p, i, j] = be[i, j]
+        # current volume and spatial gradients grad S . dF^-1
+        det = (dF[0, 0] * (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1])
+               - dF[0, 1] * (dF[1, 0] * dF[2, 2] - dF[1, 2] * dF[2, 0])
+               + dF[0, 2] * (dF[1, 0] * dF[2, 1] - dF[1, 1] * dF[2, 0]))
+        inv[0, 0] = (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1]) / det
+        inv[0, 1] = (dF[0, 2] * dF[2, 1] - dF[0, 1] * dF[2, 2]) / det
+        inv[0, 2] = (dF[0, 1] * dF[1, 2] - dF[0, 2] * dF[1, 1]) / det
+        inv[1, 0] = (dF[1, 2] * dF[2, 0] - dF[1, 0] * dF[2, 2]) / det
+        inv[1, 1] = (dF[0, 0] * dF[2, 2] - dF[0, 2] * dF[2, 0]) / det
+        inv[1, 2] = (dF[0, 2] * dF[1, 0] - dF[0, 0] * dF[1, 2]) / det
+        inv[2, 0] = (dF[1, 0] * dF[2, 1] - dF[1, 1] * dF[2, 0]) / det
+        inv[2, 1] = (dF[0, 1] * dF[2, 0] - dF[0, 0] * dF[2, 1]) / det
+        inv[2, 2] = (dF[0, 0] * dF[1, 1] - dF[0, 1] * dF[1, 0]) / det
+        v = v_n[p] * det
+        for k in range(s):
+            for j in range(3):
+                acc = 0.0
+                for l in range(3):
+                    acc += gradS[p, k, l] * inv[l, j]
+                gx[k, j] = acc
+        # internal force f_(k, i) += sum_j gx_kj v sigma_ij
+        for k in range(s):
+            for i in range(3):
+                acc = 0.0
+                for j in range(3):
+                    acc += gx[k, j] * sigma_out[p, i, j]
+                f_int[dofs[p, k, i]] += v * acc
+        if not tangent:
+            continue
+        # spectral tangent: M_aacc = d tau_a / d lam_c, M_abab = M_abba = G_ab / 2 (a != b);
+        # A_ijkl = 2 C_ijkn b_nl with C = Q M Q (four indices); a = A v / J - v sigma_il d_jk
+        for c in range(3):
+            for d in range(3):
+                dtl[c, d] = (lam[p] + (2.0 * mu[p] if c == d else 0.0)) * 0.5 / w[d]
+        for c in range(3):
+            for i in range(3):
+                for j in range(3):
+                    Nq[c, i, j] = Q[i, c] * Q[j, c]
+        for i in range(3):
+            for j in range(3):
+                for k in range(3):
+                    for l in range(3):
+                        a[i, j, k, l] = 0.0
+        # C . b_e: N_c b_e = lam_c N_c ; for the off-diagonal pairs (q_a q_b^T + q_b q_a^T) b_e
+        for ca in range(3):
+            for cc in range(3):
+                f = 2.0 * dtl[ca, cc] * w[cc]
+                for i in range(3):
+                    for j in range(3):
+                        x = f * Nq[ca, i, j]
+                        if x != 0.0:
+                            for k in range(3):
+                                for l in range(3):
+                                    a[i, j, k, l] += x * Nq[cc, k, l]
+        for ca in range(3):
+            for cb in range(ca + 1, 3):
+                la, lb = w[ca], w[cb]
+                if abs(la - lb) <= 1e-10 * max(abs(la), abs(lb)):
+                    G = dtl[ca, ca] - dtl[ca, cb]
+                else:
+                    G = (tau_p[ca] - tau_p[cb]) / (la - lb)
+                # 2 * (G / 2) * S_ab (x) (S_ab b_e),  S_ab = q_a q_b^T + q_b q_a^T
+                for i in range(3):
+                    for j in range(3):
+                        Sij = Q[i, ca] * Q[j, cb] + Q[i, cb] * Q[j, ca]
+                        if Sij == 0.0:
+                            continue
+                        for k in range(3):
+                            for l in range(3):
+                                Sb = Q[k, ca] * Q[l, cb] * lb + Q[k, cb] * Q[l, ca] * la
+                                a[i, j, k, l] += G * Sij * Sb
+        scale = v / J
+        for i in range(3):
+            for j in range(3):
+                for k in range(3):
+                    for l in range(3):
+                        a[i, j, k, l] *= scale
+        for i in range(3):
+            for l in range(3):
+                x = v * sigma_out[p, i, l]
+                for j in range(3):
+                    a[i, j, j, l] -= x
+        # element matrix Ke[u, t, i, k] = sum_jl gx_uj a_ijkl gx_tl, summed per stencil
+        if anchor[p] != current:
+            if current >= 0:
+                _flush(buf, current, lin, codes, posmap, ncodes, data)
+            current = anchor[p]
+        for t in range(s):
+            for i in range(3):
+                for j in range(3):
+                    for k in range(3):
+                        acc = 0.0
+                        for l in range(3):
+                            acc += a[i, j, k, l] * gx[t, l]
+                        T[t, i, j, k] = acc
+        for u in range(s):
+            for t in range(s):
+                for i in range(3):
+                    for k in range(3):
+                        acc = 0.0
+                        for j in range(3):
+                            acc += gx[u, j] * T[t, i, j, k]
+                        buf[u, t, i, k] += acc
+    if tangent and current >= 0:
+        _flush(buf, current, lin, codes, posmap, ncodes, data)
+    return -1
+
+
+@_njit
+def _flush(buf, anchor, lin, codes, posmap, ncodes, data):
+    """Add the summed element matrix ``buf`` (s, s, 3, 3) of the stencil at ``anchor``."""
+    s = buf.shape[0]
+    for u in range(s):
+        row = (anchor + lin[u]) * ncodes
+        for t in range(s):
+            base = np.int64(posmap[row + codes[u, t]]) * 9
+            for i in range(3):
+                for k in range(3):
+                    data[base + 3 * i + k] += buf[u, t, i, k]
+                    buf[u, t, i, k] = 0.0

@@ -1,0 +1,45 @@
+"""The compiled Hencky kernel (mpmx.compiled) gives the numpy path's residual, tangent and trial
+state (same formulas, another order of operations)."""
+import os
+
+import numpy as np
+import pytest
+
+from mpmx import compiled
+from mpmx.fem import to_scipy
+from mpmx.log import RunLog
+from mpmx.simulation import setup_step
+
+pytestmark = pytest.mark.skipif(not compiled.AVAILABLE, reason="numba is not installed")
+
+
+def test_eigh3_matches_numpy():
+    rng = np.random.default_rng(0)
+    w, Q = np.empty(3), np.empty((3, 3))
+    for A in [np.diag([2.0, 2.0, 5.0]), np.eye(3), np.diag([1.0, 3.0, 2.0])] + \
+             [(lambda B: B + B.T)(rng.normal(size=(3, 3))) for _ in range(200)]:
+        compiled.eigh3(A, w, Q)
+        assert np.allclose(np.sort(w), np.linalg.eigvalsh(A), rtol=1e-13, atol=1e-13)
+        assert np.allclose(Q @ np.diag(w) @ Q.T, A, atol=1e-13)
+        assert np.allclose(Q.T @ Q, np.eye(3), atol=1e-13)
+
+
+def test_compiled_kernel_equals_numpy_path(tmp_path, monkeypatch):
+    from test_tangent import straddling_model
+
+    model = straddling_model(tmp_path)  # straddling GIMPs, cut cells, pre-deformed, contact
+    setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
+    system = setup.system
+    assert system.compiled
+    rng = np.random.default_rng(2)
+    du = 1e-3 * rng.normal(size=system.num_dofs)
+    r1, fi1, _, K1, t1, _ = system.evaluate(du)
+    monkeypatch.setenv("MPMX_COMPILED", "0")
+    assert not system.compiled
+    r2, fi2, _, K2, t2, _ = system.evaluate(du)
+    assert np.linalg.norm(fi1 - fi2) <= 1e-12 * np.linalg.norm(fi2)
+    K1, K2 = to_scipy(K1), to_scipy(K2)
+    assert abs(K1 - K2).max() <= 1e-11 * abs(K2).max()
+    for name in ("F", "J", "be", "tau", "sigma"):
+        a, b = getattr(t1, name), getattr(t2, name)
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max()), name
