@@ -162,13 +162,17 @@ def gimp_basis(grid: StructuredGrid, pieces: Pieces, v: np.ndarray) -> GimpBasis
     """Accumulate the Q1 basis at the pieces into the GIMP basis S_vp and grad S_vp."""
     N_all, dN_all = q1_basis(pieces.xi, grid.h)  # (N, Mx, My, Mz, 8), (..., 8, 3)
     weight_all = pieces.volume / v[:, None, None, None]
-    shapes, which = np.unique(pieces.counts, axis=0, return_inverse=True)
+    # group by stencil shape: a small integer code per GIMP (no sort of the rows)
+    c = pieces.counts.astype(np.int64)
+    base = int(c.max()) + 1 if c.size else 1
+    code = c[:, 0] + base * (c[:, 1] + base * c[:, 2])
     groups = []
-    for g, (mx, my, mz) in enumerate(shapes):
-        sel = np.flatnonzero(which.ravel() == g)
+    for value in np.flatnonzero(np.bincount(code)) if c.size else []:
+        sel = np.flatnonzero(code == value)
+        mx, my, mz = int(value % base), int(value // base % base), int(value // base**2)
         # sorted by first cell, so that GIMPs sharing a stencil are contiguous (the assembly sums
-        # their element matrices before scattering them)
-        sel = sel[np.argsort(grid.cell_id(pieces.first_cell[sel]), kind="stable")]
+        # their element matrices before scattering them); the order within a cell is irrelevant
+        sel = sel[np.argsort(grid.cell_id(pieces.first_cell[sel]), kind="quicksort")]
         sx, sy, sz = mx + 1, my + 1, mz + 1
         S = np.zeros((sel.size, sz, sy, sx))
         gradS = np.zeros((sel.size, sz, sy, sx, 3))
@@ -197,9 +201,10 @@ def cell_fill_fraction(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
 
 
 def cell_gimp_pairs(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
-    """(k, 2) distinct (cell, GIMP) pairs of the pieces."""
+    """(k, 2) distinct (cell, GIMP) pairs of the pieces (the pieces of one GIMP lie in distinct
+    cells, so they are distinct without a sort)."""
     owner, ijk, _, _ = pieces.flat()
-    return np.unique(np.stack([grid.cell_id(ijk), owner], axis=1), axis=0)
+    return np.stack([grid.cell_id(ijk), owner], axis=1)
 
 
 def gimps_per_cell(grid: StructuredGrid, pairs: np.ndarray) -> np.ndarray:

@@ -461,8 +461,14 @@ def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: Trial
     st.eps_p = st.eps_p + trial.deps_p
     st.v = trial.J * st.v0
     # domain half-widths follow the stretch: l = l0 diag(U), U = sqrt(F^T F)
-    w, Q = np.linalg.eigh(np.einsum("pki,pkj->pij", trial.F, trial.F))
-    U_diag = np.einsum("pia,pa,pia->pi", Q, np.sqrt(w), Q)
+    from mpmx import compiled
+
+    if compiled.AVAILABLE:
+        U_diag = np.empty((st.size, 3))
+        compiled.stretch_diagonal(np.ascontiguousarray(trial.F), U_diag)
+    else:
+        w, Q = np.linalg.eigh(np.einsum("pki,pkj->pij", trial.F, trial.F))
+        U_diag = np.einsum("pia,pa,pia->pi", Q, np.sqrt(w), Q)
     st.l = st.l0 * U_diag
 
 

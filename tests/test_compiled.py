@@ -43,3 +43,29 @@ def test_compiled_kernel_equals_numpy_path(tmp_path, monkeypatch):
     for name in ("F", "J", "be", "tau", "sigma"):
         a, b = getattr(t1, name), getattr(t2, name)
         assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max()), name
+
+
+def test_closest_on_triangles_matches_trimesh():
+    import trimesh
+
+    rng = np.random.default_rng(4)
+    mesh = trimesh.creation.icosphere(subdivisions=1)  # 80 faces, and a box for flat ties
+    for m in (mesh, trimesh.creation.box(extents=(1.0, 2.0, 0.5))):
+        tris = m.triangles.view(np.ndarray)
+        pts = rng.normal(size=(500, 3)) * 1.5
+        closest, tri = np.empty_like(pts), np.zeros(len(pts), dtype=np.int64)
+        compiled.closest_on_triangles(pts, tris, closest, tri)
+        ref, dist, _ = trimesh.proximity.closest_point(m, pts)
+        assert np.allclose(np.linalg.norm(closest - pts, axis=1), dist, atol=1e-12)
+        assert np.allclose(closest, ref, atol=1e-9)
+
+
+def test_stretch_diagonal_matches_numpy():
+    rng = np.random.default_rng(5)
+    F = np.eye(3) + 0.3 * rng.normal(size=(300, 3, 3))
+    F[0] = np.diag([1.2, 1.2, 0.9])  # repeated stretches
+    out = np.empty((300, 3))
+    compiled.stretch_diagonal(F, out)
+    w, Q = np.linalg.eigh(np.einsum("pki,pkj->pij", F, F))
+    ref = np.einsum("pia,pa,pia->pi", Q, np.sqrt(w), Q)
+    assert np.allclose(out, ref, rtol=1e-12, atol=1e-13)

@@ -112,6 +112,14 @@ class RigidBody:
         kernel), for small surfaces where the r-tree query costs more than it saves."""
         triangles = self.surface.triangles.view(np.ndarray)
         nf = len(triangles)
+        from mpmx import compiled
+
+        if compiled.AVAILABLE:  # the same point-triangle kernel, compiled: no (n, nf, 3) arrays
+            closest = np.empty_like(points)
+            tri = np.zeros(len(points), dtype=np.int64)
+            compiled.closest_on_triangles(np.ascontiguousarray(points, dtype=float),
+                                          np.ascontiguousarray(triangles, dtype=float), closest, tri)
+            return closest, tri
         step = max(1, chunk // nf)
         closest = np.empty_like(points)
         tri = np.empty(len(points), dtype=np.int64)
