@@ -305,24 +305,20 @@ class StepSystem:
 
         idx = g.gimps
         st = self.state
-        lame = np.array([m.lame for m in self.materials])[st.material[idx]]  # (m, 2)
-        m = idx.size
-        out = [np.empty((m, 3, 3)) for _ in range(5)]  # dF, F, be, tau, sigma
-        J = np.empty(m)
+        lame = np.array([m.lame for m in self.materials])[st.material]  # (N, 2)
         grid_m = self.grid.n + 1
         lin = g.offsets[:, 0] + grid_m[0] * (g.offsets[:, 1] + grid_m[1] * g.offsets[:, 2])
         codes = offset_code(g.offsets[None, :, :] - g.offsets[:, None, :], self.reach)
         with self.timer("assembly"):
-            bad = hencky_group(du, dofs, g.gradS, st.be[idx], st.F[idx], st.v[idx],
+            bad = hencky_group(du, dofs, g.gradS, idx, st.be, st.F, st.v,
                                np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1]),
                                self._anchor_node(g.anchor).astype(np.int64), lin.astype(np.int64),
                                codes.astype(np.int64), self.posmap, self.codes, data is not None,
-                               f_int, data if data is not None else np.zeros(0), out[0], out[1], J, *out[2:])
+                               f_int, data if data is not None else np.zeros(0),
+                               trial.dF, trial.F, trial.J, trial.be, trial.tau, trial.sigma)
         if bad >= 0:
             raise FloatingPointError(f"GIMP {int(st.gid[idx][bad])} inverted (det F <= 0 or a "
                                      "non-positive eigenvalue of b_e)")
-        trial.dF[idx], trial.F[idx], trial.J[idx] = out[0], out[1], J
-        trial.be[idx], trial.tau[idx], trial.sigma[idx] = out[2], out[3], out[4]
         trial.deps_p[idx] = 0.0
 
     def _gimp_chunk(self, g: StencilGroup, dofs: np.ndarray, sl: slice, du: np.ndarray,

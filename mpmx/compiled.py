@@ -20,8 +20,10 @@ except ImportError:  # pragma: no cover - numba is a Debian package of the set-u
 AVAILABLE = numba is not None
 
 
-def _njit(f):
-    return numba.njit(cache=True, nogil=True)(f) if numba is not None else f
+def _njit(f=None, fastmath=False):
+    if f is None:
+        return lambda g: _njit(g, fastmath)
+    return numba.njit(cache=True, nogil=True, fastmath=fastmath)(f) if numba is not None else f
 
 
 @_njit
@@ -62,14 +64,16 @@ def eigh3(A, w, Q):
         w[i] = a[i, i]
 
 
-@_njit
-def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, ncodes,
+@_njit(fastmath=True)
+def hencky_group(du, dofs, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, ncodes,
                  tangent, f_int, data, dF_out, F_out, J_out, be_out, tau_out, sigma_out):
     """One stencil group of Hencky GIMPs (sorted by anchor); see the module docstring.
 
-    Inputs per GIMP p (m of them): ``dofs`` (m, s, 3) local dofs of its stencil, ``gradS``
-    (m, s, 3), ``be_n``, ``F_n`` (m, 3, 3), ``v_n`` (m,) start-of-step volume, ``lam``, ``mu``
-    (m,) Lame constants, ``anchor`` (m,) structured node of the stencil's first node; the
+    Inputs per GIMP p of the group (m of them, state index ``idx[p]``): ``dofs`` (m, s, 3)
+    local dofs of its stencil, ``gradS`` (m, s, 3), ``anchor`` (m,) structured node of the
+    stencil's first node; by state index: ``be_n``, ``F_n`` (N, 3, 3), ``v_n`` (N,)
+    start-of-step volume, ``lam``, ``mu`` (N,) Lame constants. The trial state is written by
+    state index too. The
     stencil's node shifts ``lin`` (s,) and pattern codes ``codes`` (s, s); ``posmap`` and
     ``ncodes`` of the step's pattern. Adds to ``f_int`` and (``tangent``) ``data``; writes the
     trial state. Returns the index of the first inverted GIMP or -1.
@@ -78,10 +82,11 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
     buf = np.zeros((s, s, 3, 3))
     dF = np.empty((3, 3)); be = np.empty((3, 3)); tmp = np.empty((3, 3))
     w = np.empty(3); Q = np.empty((3, 3)); inv = np.empty((3, 3))
-    gx = np.empty((s, 3)); a = np.empty((3, 3, 3, 3)); T = np.empty((s, 3, 3, 3))
-    Nq = np.empty((3, 3, 3)); tau_p = np.empty(3); dtl = np.empty((3, 3))
+    gx = np.empty((s, 3)); a = np.empty((3, 3, 3, 3)); T = np.empty((3, s, 3, 3))
+    Nq = np.empty((3, 3, 3)); tau_p = np.empty(3); dtl = np.empty((3, 3)); P = np.empty((3, 3))
     current = -1
     for p in range(m):
+        q = idx[p]
         # dF = I + sum_s du_s (x) grad S_s
         for i in range(3):
             for j in range(3):
@@ -96,22 +101,22 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
             for j in range(3):
                 acc = 0.0
                 for k in range(3):
-                    acc += dF[i, k] * F_n[p, k, j]
-                F_out[p, i, j] = acc
-                dF_out[p, i, j] = dF[i, j]
-        Fp = F_out[p]
+                    acc += dF[i, k] * F_n[q, k, j]
+                F_out[q, i, j] = acc
+                dF_out[q, i, j] = dF[i, j]
+        Fp = F_out[q]
         J = (Fp[0, 0] * (Fp[1, 1] * Fp[2, 2] - Fp[1, 2] * Fp[2, 1])
              - Fp[0, 1] * (Fp[1, 0] * Fp[2, 2] - Fp[1, 2] * Fp[2, 0])
              + Fp[0, 2] * (Fp[1, 0] * Fp[2, 1] - Fp[1, 1] * Fp[2, 0]))
         if J <= 0.0:
             return p
-        J_out[p] = J
+        J_out[q] = J
         # b_e = dF b_e,n dF^T (symmetrised)
         for i in range(3):
             for j in range(3):
                 acc = 0.0
                 for k in range(3):
-                    acc += dF[i, k] * be_n[p, k, j]
+                    acc += dF[i, k] * be_n[q, k, j]
                 tmp[i, j] = acc
         for i in range(3):
             for j in range(3):
@@ -129,15 +134,15 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
             return p
         tr = 0.5 * (np.log(w[0]) + np.log(w[1]) + np.log(w[2]))
         for c in range(3):
-            tau_p[c] = lam[p] * tr + 2.0 * mu[p] * 0.5 * np.log(w[c])
+            tau_p[c] = lam[q] * tr + 2.0 * mu[q] * 0.5 * np.log(w[c])
         for i in range(3):
             for j in range(3):
                 acc = 0.0
                 for c in range(3):
                     acc += Q[i, c] * tau_p[c] * Q[j, c]
-                tau_out[p, i, j] = acc
-                sigma_out[p, i, j] = acc / J
-                be_out[p, i, j] = be[i, j]
+                tau_out[q, i, j] = acc
+                sigma_out[q, i, j] = acc / J
+                be_out[q, i, j] = be[i, j]
         # current volume and spatial gradients grad S . dF^-1
         det = (dF[0, 0] * (dF[1, 1] * dF[2, 2] - dF[1, 2] * dF[2, 1])
                - dF[0, 1] * (dF[1, 0] * dF[2, 2] - dF[1, 2] * dF[2, 0])
@@ -151,7 +156,7 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
         inv[2, 0] = (dF[1, 0] * dF[2, 1] - dF[1, 1] * dF[2, 0]) / det
         inv[2, 1] = (dF[0, 1] * dF[2, 0] - dF[0, 0] * dF[2, 1]) / det
         inv[2, 2] = (dF[0, 0] * dF[1, 1] - dF[0, 1] * dF[1, 0]) / det
-        v = v_n[p] * det
+        v = v_n[q] * det
         for k in range(s):
             for j in range(3):
                 acc = 0.0
@@ -163,7 +168,7 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
             for i in range(3):
                 acc = 0.0
                 for j in range(3):
-                    acc += gx[k, j] * sigma_out[p, i, j]
+                    acc += gx[k, j] * sigma_out[q, i, j]
                 f_int[dofs[p, k, i]] += v * acc
         if not tangent:
             continue
@@ -171,7 +176,7 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
         # A_ijkl = 2 C_ijkn b_nl with C = Q M Q (four indices); a = A v / J - v sigma_il d_jk
         for c in range(3):
             for d in range(3):
-                dtl[c, d] = (lam[p] + (2.0 * mu[p] if c == d else 0.0)) * 0.5 / w[d]
+                dtl[c, d] = (lam[q] + (2.0 * mu[q] if c == d else 0.0)) * 0.5 / w[d]
         for c in range(3):
             for i in range(3):
                 for j in range(3):
@@ -181,17 +186,21 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
                 for k in range(3):
                     for l in range(3):
                         a[i, j, k, l] = 0.0
-        # C . b_e: N_c b_e = lam_c N_c ; for the off-diagonal pairs (q_a q_b^T + q_b q_a^T) b_e
+        # C . b_e: N_c b_e = lam_c N_c, so the diagonal part is sum_a N_a (x) P_a with
+        # P_a = sum_c 2 (d tau_a / d lam_c) lam_c N_c; then the off-diagonal pairs
         for ca in range(3):
-            for cc in range(3):
-                f = 2.0 * dtl[ca, cc] * w[cc]
-                for i in range(3):
-                    for j in range(3):
-                        x = f * Nq[ca, i, j]
-                        if x != 0.0:
-                            for k in range(3):
-                                for l in range(3):
-                                    a[i, j, k, l] += x * Nq[cc, k, l]
+            for k in range(3):
+                for l in range(3):
+                    acc = 0.0
+                    for cc in range(3):
+                        acc += 2.0 * dtl[ca, cc] * w[cc] * Nq[cc, k, l]
+                    P[k, l] = acc
+            for i in range(3):
+                for j in range(3):
+                    x = Nq[ca, i, j]
+                    for k in range(3):
+                        for l in range(3):
+                            a[i, j, k, l] += x * P[k, l]
         for ca in range(3):
             for cb in range(ca + 1, 3):
                 la, lb = w[ca], w[cb]
@@ -217,7 +226,7 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
                         a[i, j, k, l] *= scale
         for i in range(3):
             for l in range(3):
-                x = v * sigma_out[p, i, l]
+                x = v * sigma_out[q, i, l]
                 for j in range(3):
                     a[i, j, j, l] -= x
         # element matrix Ke[u, t, i, k] = sum_jl gx_uj a_ijkl gx_tl, summed per stencil
@@ -225,22 +234,18 @@ def hencky_group(du, dofs, gradS, be_n, F_n, v_n, lam, mu, anchor, lin, codes, p
             if current >= 0:
                 _flush(buf, current, lin, codes, posmap, ncodes, data)
             current = anchor[p]
-        for t in range(s):
-            for i in range(3):
-                for j in range(3):
-                    for k in range(3):
-                        acc = 0.0
-                        for l in range(3):
-                            acc += a[i, j, k, l] * gx[t, l]
-                        T[t, i, j, k] = acc
-        for u in range(s):
+        for j in range(3):  # T[j, t, i, k] = sum_l a_ijkl gx_tl
             for t in range(s):
                 for i in range(3):
                     for k in range(3):
-                        acc = 0.0
-                        for j in range(3):
-                            acc += gx[u, j] * T[t, i, j, k]
-                        buf[u, t, i, k] += acc
+                        T[j, t, i, k] = (a[i, j, k, 0] * gx[t, 0] + a[i, j, k, 1] * gx[t, 1]
+                                         + a[i, j, k, 2] * gx[t, 2])
+        for u in range(s):  # buf[u, t, i, k] += sum_j gx_uj T[j, t, i, k] (contiguous in t, i, k)
+            g0, g1, g2 = gx[u, 0], gx[u, 1], gx[u, 2]
+            for t in range(s):
+                for i in range(3):
+                    for k in range(3):
+                        buf[u, t, i, k] += g0 * T[0, t, i, k] + g1 * T[1, t, i, k] + g2 * T[2, t, i, k]
     if tangent and current >= 0:
         _flush(buf, current, lin, codes, posmap, ncodes, data)
     return -1
