@@ -339,3 +339,22 @@ def stretch_diagonal(F, out):
             for a in range(3):
                 acc += Q[i, a] * Q[i, a] * np.sqrt(w[a])
             out[p, i] = acc
+
+
+@_njit
+def corners_near_box(x, l, signs, lo, hi, out):
+    """Flat ids 8 p + c of the corners x_p + l_p * signs_c (8 of each of the n GIMPs) inside the
+    box [lo, hi] (3,), written to ``out`` (8 n,); returns how many."""
+    count = 0
+    for p in range(x.shape[0]):
+        for c in range(8):
+            inside = True
+            for d in range(3):
+                y = x[p, d] + l[p, d] * signs[c, d]
+                if y < lo[d] or y > hi[d]:
+                    inside = False
+                    break
+            if inside:
+                out[count] = 8 * p + c
+                count += 1
+    return count

@@ -69,3 +69,16 @@ def test_stretch_diagonal_matches_numpy():
     w, Q = np.linalg.eigh(np.einsum("pki,pkj->pij", F, F))
     ref = np.einsum("pia,pa,pia->pi", Q, np.sqrt(w), Q)
     assert np.allclose(out, ref, rtol=1e-12, atol=1e-13)
+
+
+def test_corners_near_box_matches_numpy():
+    from mpmx.contact.penalty import CORNER_SIGNS
+
+    rng = np.random.default_rng(6)
+    x, l = rng.random((1000, 3)), 0.05 * rng.random((1000, 3))
+    lo, hi = np.array([0.2, 0.1, 0.5]), np.array([0.7, 0.9, 1.0])
+    out = np.empty(8000, dtype=np.int64)
+    n = compiled.corners_near_box(x, l, CORNER_SIGNS, lo, hi, out)
+    flat = (x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]).reshape(-1, 3)
+    ref = np.flatnonzero(np.all((flat >= lo) & (flat <= hi), axis=1))
+    assert 100 < n < 8000 and np.array_equal(out[:n], ref)

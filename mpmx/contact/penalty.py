@@ -62,15 +62,23 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
     """Corners of the GIMP boxes ``x +/- l`` (N, 3) within ``margins[j]`` of the bounding box of
     ``bodies[j]``. ``stiffness`` (N,): E_p (V_p0)^(2/3) [N/m] per GIMP; ``db`` (n_bodies, 3): the
     bodies' translation over the step; ``history[j]``: :class:`FrictionHistory` of body j."""
-    corners = x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]  # (N, 8, 3)
-    flat = corners.reshape(-1, 3)
+    from mpmx import compiled
+
     parts = []
     for j, body in enumerate(bodies):
-        keep = np.flatnonzero(body.near(flat, margins[j]))
+        if compiled.AVAILABLE:  # the same test without the (8 N, 3) corner array
+            lo, hi = body.bounds
+            out = np.empty(8 * x.shape[0], dtype=np.int64)
+            n = compiled.corners_near_box(np.ascontiguousarray(x), np.ascontiguousarray(l), CORNER_SIGNS,
+                                          lo - margins[j], hi + margins[j], out)
+            keep = out[:n]
+        else:
+            flat = (x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]).reshape(-1, 3)
+            keep = np.flatnonzero(body.near(flat, margins[j]))
         parts.append((np.full(keep.size, j), keep))
     body_idx = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
     keep = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
-    X = flat[keep]
+    X = x[keep // 8] + l[keep // 8] * CORNER_SIGNS[keep % 8]
     owner = keep // 8
     key = 8 * gid[owner].astype(np.int64) + keep % 8
     ijk, xi = grid.locate(X)
