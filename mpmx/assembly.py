@@ -203,7 +203,10 @@ class StepSystem:
         a = keys // CODES
         b = grid.node_id(grid.node_ijk(a) + code_offset(keys % CODES, self.reach))
         # local numbering: touched nodes sorted by global block
-        touched = np.unique(np.concatenate([a, b]))
+        present = np.zeros(n_nodes, dtype=bool)
+        present[a] = True
+        present[b] = True
+        touched = np.flatnonzero(present)
         order_t = np.argsort(bg.node_block[touched])
         touched = touched[order_t]
         self.touched_blocks = bg.node_block[touched]
@@ -212,7 +215,7 @@ class StepSystem:
         self.num_blocks = touched.size
         self.num_dofs = 3 * touched.size
         rows, cols = self.local_block[a], self.local_block[b]
-        order = np.lexsort((cols, rows))
+        order = np.argsort(rows * np.int64(self.num_blocks) + cols)  # CSR: by row, then column
         self.posmap = np.full(n_nodes * CODES, -1, dtype=np.int32)  # int32: memory per node
         self.posmap[keys[order]] = np.arange(keys.size)
         self.nnzb = keys.size

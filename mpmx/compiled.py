@@ -358,3 +358,31 @@ def corners_near_box(x, l, signs, lo, hi, out):
                 out[count] = 8 * p + c
                 count += 1
     return count
+
+
+@_njit
+def gimp_basis_group(sel, xi, volume, v, mx, my, mz, h, S, gradS):
+    """The loop of :func:`mpmx.gimp.gimp_basis` for one stencil group (GIMPs ``sel``, shape
+    (mx, my, mz)), in the same order of operations: ``S`` (n, s), ``gradS`` (n, s, 3)."""
+    sx, sy = mx + 1, my + 1
+    inv_h = 1.0 / h
+    g1 = np.array([-1.0, 1.0]) / h
+    for r in range(sel.shape[0]):
+        p = sel[r]
+        for kz in range(mz):
+            for ky in range(my):
+                for kx in range(mx):
+                    w = volume[p, kx, ky, kz] / v[p]
+                    x0, x1, x2 = xi[p, kx, ky, kz, 0], xi[p, kx, ky, kz, 1], xi[p, kx, ky, kz, 2]
+                    for a in range(8):
+                        ox, oy, oz = a & 1, (a >> 1) & 1, (a >> 2) & 1
+                        fx = x0 if ox else 1.0 - x0
+                        fy = x1 if oy else 1.0 - x1
+                        fz = x2 if oz else 1.0 - x2
+                        gx, gy, gz = g1[ox], g1[oy], g1[oz]
+                        k = ((kz + oz) * sy + (ky + oy)) * sx + (kx + ox)
+                        S[r, k] += w * (fx * fy * fz)
+                        gradS[r, k, 0] += w * (gx * fy * fz)
+                        gradS[r, k, 1] += w * (fx * gy * fz)
+                        gradS[r, k, 2] += w * (fx * fy * gz)
+    return inv_h

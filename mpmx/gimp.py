@@ -160,8 +160,12 @@ def stencil_offsets(shape) -> np.ndarray:
 
 def gimp_basis(grid: StructuredGrid, pieces: Pieces, v: np.ndarray) -> GimpBasis:
     """Accumulate the Q1 basis at the pieces into the GIMP basis S_vp and grad S_vp."""
-    N_all, dN_all = q1_basis(pieces.xi, grid.h)  # (N, Mx, My, Mz, 8), (..., 8, 3)
-    weight_all = pieces.volume / v[:, None, None, None]
+    from mpmx import compiled
+
+    fast = compiled.AVAILABLE
+    if not fast:
+        N_all, dN_all = q1_basis(pieces.xi, grid.h)  # (N, Mx, My, Mz, 8), (..., 8, 3)
+        weight_all = pieces.volume / v[:, None, None, None]
     # group by stencil shape: a small integer code per GIMP (no sort of the rows)
     c = pieces.counts.astype(np.int64)
     base = int(c.max()) + 1 if c.size else 1
@@ -176,8 +180,12 @@ def gimp_basis(grid: StructuredGrid, pieces: Pieces, v: np.ndarray) -> GimpBasis
         sx, sy, sz = mx + 1, my + 1, mz + 1
         S = np.zeros((sel.size, sz, sy, sx))
         gradS = np.zeros((sel.size, sz, sy, sx, 3))
-        N, dN, weight = N_all[sel], dN_all[sel], weight_all[sel]
-        for kz in range(mz):
+        if fast:  # the same loop, compiled (bit for bit the same sums)
+            compiled.gimp_basis_group(sel, np.ascontiguousarray(pieces.xi), np.ascontiguousarray(pieces.volume),
+                                      np.ascontiguousarray(v, dtype=float), mx, my, mz, float(grid.h),
+                                      S.reshape(sel.size, -1), gradS.reshape(sel.size, -1, 3))
+        N, dN, weight = (N_all[sel], dN_all[sel], weight_all[sel]) if not fast else (None, None, None)
+        for kz in range(mz if not fast else 0):
             for ky in range(my):
                 for kx in range(mx):
                     w = weight[:, kx, ky, kz]

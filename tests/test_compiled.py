@@ -82,3 +82,20 @@ def test_corners_near_box_matches_numpy():
     flat = (x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]).reshape(-1, 3)
     ref = np.flatnonzero(np.all((flat >= lo) & (flat <= hi), axis=1))
     assert 100 < n < 8000 and np.array_equal(out[:n], ref)
+
+
+def test_gimp_basis_bit_for_bit(tmp_path, monkeypatch):
+    from mpmx.gimp import gimp_basis, split_gimps
+    from test_tangent import straddling_model
+
+    model = straddling_model(tmp_path)
+    st, grid = model.state, model.grid
+    st.l = st.l * np.array([1.7, 1.0, 2.3])  # stencils over 2 and 3 cells too
+    pieces = split_gimps(grid, st.x, st.l, st.v)
+    fast = gimp_basis(grid, pieces, st.v)
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    slow = gimp_basis(grid, pieces, st.v)
+    assert len(fast.groups) == len(slow.groups) >= 3
+    for a, b in zip(fast.groups, slow.groups):
+        assert a.shape == b.shape and np.array_equal(a.gimps, b.gimps)
+        assert np.array_equal(a.S, b.S) and np.array_equal(a.gradS, b.gradS)
