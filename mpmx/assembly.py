@@ -282,7 +282,7 @@ class StepSystem:
                 f_ext += np.bincount(self.corner_dofs.ravel(), minlength=self.num_dofs,
                                      weights=np.einsum("ca,ci->cai", self.corners.N, contact.force).ravel())
                 if tangent:
-                    data += self._contact_data(contact)
+                    self._contact_data(contact, data)
         K = None
         if tangent:
             with self.timer("assembly"):
@@ -379,11 +379,24 @@ class StepSystem:
         N = self.corners.N[sel]
         return N[:, :, None, None] * N[:, None, :, None] * Kc
 
-    def _contact_data(self, contact: ContactState) -> np.ndarray:
-        """Contact stiffness on the step's pattern (nnzb * 9,): penetrating corners only, summed
-        per cell before the scatter, in chunks (bounded memory)."""
-        data = np.zeros(self.nnzb * 9)
+    def _contact_data(self, contact: ContactState, data: np.ndarray | None = None) -> np.ndarray:
+        """Contact stiffness on the step's pattern (nnzb * 9,), added to ``data`` (a new array if
+        None): penetrating corners only, summed per cell before the scatter, in chunks (bounded
+        memory); compiled when numba is there."""
+        from mpmx import compiled
+
+        data = np.zeros(self.nnzb * 9) if data is None else data
         active = np.flatnonzero(contact.active)
+        if compiled.AVAILABLE:
+            offsets = stencil_offsets((1, 1, 1))
+            m = self.grid.n + 1
+            lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
+            codes = offset_code(offsets[None, :, :] - offsets[:, None, :], self.reach)
+            compiled.add_corner_blocks(active, self.corners.N, np.ascontiguousarray(contact.stiffness),
+                                       self._anchor_node(self.corner_anchor).astype(np.int64),
+                                       lin.astype(np.int64), codes.astype(np.int64), self.posmap,
+                                       self.codes, data)
+            return data
         active = active[np.argsort(self.corners.cell[active], kind="stable")]
         offsets = stencil_offsets((1, 1, 1))
         for lo in range(0, active.size, CHUNK):

@@ -386,3 +386,19 @@ def gimp_basis_group(sel, xi, volume, v, mx, my, mz, h, S, gradS):
                         gradS[r, k, 1] += w * (fx * gy * fz)
                         gradS[r, k, 2] += w * (fx * fy * gz)
     return inv_h
+
+
+@_njit
+def add_corner_blocks(sel, N, K, anchor, lin, codes, posmap, ncodes, data):
+    """data += N_a N_b K_c [a, b, (i, k)] for the contact corners ``sel``: ``N`` (nc, 8) their Q1
+    basis, ``K`` (nc, 3, 3) their stiffness, ``anchor`` (nc,) the first node of their cell."""
+    for r in range(sel.shape[0]):
+        c = sel[r]
+        for a in range(8):
+            row = (anchor[c] + lin[a]) * ncodes
+            for b in range(8):
+                base = np.int64(posmap[row + codes[a, b]]) * 9
+                w = N[c, a] * N[c, b]
+                for i in range(3):
+                    for k in range(3):
+                        data[base + 3 * i + k] += w * K[c, i, k]

@@ -99,3 +99,17 @@ def test_gimp_basis_bit_for_bit(tmp_path, monkeypatch):
     for a, b in zip(fast.groups, slow.groups):
         assert a.shape == b.shape and np.array_equal(a.gimps, b.gimps)
         assert np.array_equal(a.S, b.S) and np.array_equal(a.gradS, b.gradS)
+
+
+def test_contact_blocks_equal_numpy(tmp_path, monkeypatch):
+    from test_tangent import straddling_model
+
+    model = straddling_model(tmp_path)
+    system = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system
+    du = 1e-3 * np.random.default_rng(8).normal(size=system.num_dofs)
+    contact = system.evaluate(du)[5]
+    assert contact.active.sum() > 20
+    fast = system._contact_data(contact)
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    slow = system._contact_data(contact)
+    assert np.allclose(fast, slow, rtol=1e-13, atol=1e-13 * np.abs(slow).max())
