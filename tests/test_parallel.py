@@ -91,6 +91,25 @@ def test_sliding_block_with_friction_on_2_ranks(tmp_path):
     assert res[1]["body_forces"][-1][0][0] == pytest.approx(-0.3 * 640.0, rel=1e-6)  # mu N on the base
 
 
+def test_footing_with_fbar_plasticity_and_friction_on_2_ranks(tmp_path):
+    """examples/strip_footing (von Mises, F-bar: cells couple their GIMPs; mu = 1: slip, the
+    line-search retries), 4 increments: the same forces, positions and Newton history."""
+    example = Path(__file__).resolve().parents[1] / "examples" / "strip_footing" / "input_data.json"
+    data = json.loads(example.read_text())
+    data["Rigid body"].update({"prescribed displacement z": -0.016, "friction coefficient": 1.0})
+    data["Solver"]["number of increments"] = 4
+    data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    inp = tmp_path / "input_data.json"
+    inp.write_text(json.dumps(data))
+    res = {}
+    for n in (1, 2):
+        mpirun(n, HERE / "run_case.py", inp, tmp_path / f"out{n}", tmp_path / f"res{n}.json")
+        res[n] = json.loads((tmp_path / f"res{n}.json").read_text())
+    np.testing.assert_allclose(res[2]["body_forces"], res[1]["body_forces"], rtol=1e-9)
+    np.testing.assert_allclose(res[2]["x"], res[1]["x"], rtol=0, atol=1e-12)
+    assert [len(e) for e in res[2]["errors"]] == [len(e) for e in res[1]["errors"]]
+
+
 def test_migration_keeps_every_gimp_once(tmp_path):
     inp = write_input(tmp_path, larger_variant)
     for n in (2, 3):
