@@ -40,6 +40,9 @@ def test_compiled_kernel_equals_numpy_path(tmp_path, monkeypatch):
     assert np.linalg.norm(fi1 - fi2) <= 1e-12 * np.linalg.norm(fi2)
     K1, K2 = to_scipy(K1), to_scipy(K2)
     assert abs(K1 - K2).max() <= 1e-11 * abs(K2).max()
+    # the kernel builds the upper blocks of each element matrix and mirrors them: Hencky
+    # hyperelasticity (with the geometric term) gives a symmetric tangent
+    assert abs(K2 - K2.T).max() <= 1e-14 * abs(K2).max()
     for name in ("F", "J", "be", "tau", "sigma"):
         a, b = getattr(t1, name), getattr(t2, name)
         assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max()), name
