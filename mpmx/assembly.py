@@ -166,11 +166,17 @@ class StepSystem:
     def _anchor_node(self, anchor_ijk: np.ndarray) -> np.ndarray:
         return self.grid.node_id(anchor_ijk)
 
+    def _stencil_tables(self, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For a stencil with node ``offsets`` (s, 3): the structured node id shift of each node
+        (s,) and the pattern code of each node pair w - u (s, s), both int64."""
+        m = self.grid.n + 1
+        lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
+        codes = offset_code(offsets[None, :, :] - offsets[:, None, :], self.reach)
+        return lin.astype(np.int64), codes.astype(np.int64)
+
     def _mark_blocks(self, mask: np.ndarray, anchor_node: np.ndarray, offsets: np.ndarray) -> None:
         """Mark the node pairs of stencils with ``offsets`` (s, 3) anchored at ``anchor_node``."""
-        m = self.grid.n + 1
-        lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])  # (s,) node id shift
-        codes = offset_code(offsets[None, :, :] - offsets[:, None, :], self.reach)  # (s, s): w - u
+        lin, codes = self._stencil_tables(offsets)
         anchors = np.unique(anchor_node)
         for u in range(len(offsets)):
             rows = (anchors + lin[u]) * self.codes
@@ -232,9 +238,7 @@ class StepSystem:
 
     def _slots(self, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """(n, s, s, 9) positions in the BAIJ value array of the stencil blocks [u, w, (i, k)]."""
-        m = self.grid.n + 1
-        lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
-        codes = offset_code(offsets[None, :, :] - offsets[:, None, :], self.reach)  # (s, s)
+        lin, codes = self._stencil_tables(offsets)
         pos = self.posmap[((anchor_node[:, None] + lin[None, :]) * self.codes)[:, :, None] + codes[None]]
         return pos[..., None].astype(np.int64) * 9 + np.arange(9)
 
@@ -309,14 +313,12 @@ class StepSystem:
         idx = g.gimps
         st = self.state
         lame = np.array([m.lame for m in self.materials])[st.material]  # (N, 2)
-        grid_m = self.grid.n + 1
-        lin = g.offsets[:, 0] + grid_m[0] * (g.offsets[:, 1] + grid_m[1] * g.offsets[:, 2])
-        codes = offset_code(g.offsets[None, :, :] - g.offsets[:, None, :], self.reach)
+        lin, codes = self._stencil_tables(g.offsets)
         with self.timer("assembly"):
             bad = hencky_group(du, dofs, g.gradS, idx, st.be, st.F, st.v,
                                np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1]),
-                               self._anchor_node(g.anchor).astype(np.int64), lin.astype(np.int64),
-                               codes.astype(np.int64), self.posmap, self.codes, data is not None,
+                               self._anchor_node(g.anchor).astype(np.int64), lin, codes,
+                               self.posmap, self.codes, data is not None,
                                f_int, data if data is not None else np.zeros(0),
                                trial.dF, trial.F, trial.J, trial.be, trial.tau, trial.sigma)
         if bad >= 0:
@@ -332,8 +334,9 @@ class StepSystem:
         with timer("material"):
             gradS = g.gradS[sl]
             d = dofs[sl]  # (m, s, 3)
-            dF = np.eye(3) + du[d].transpose(0, 2, 1) @ gradS  # I + sum_s du_s (x) grad S_s
             fb = self.fbar
+            # I + sum_s du_s (x) grad S_s (F-bar computed it for every GIMP already)
+            dF = fb.dF[idx] if fb is not None else np.eye(3) + du[d].transpose(0, 2, 1) @ gradS
             F, J, be, tau, sigma, A, deps_p = material_update(
                 self.state, self.materials, dF, idx, tangent=data is not None,
                 dF_stress=None if fb is None else fb.dF_bar[idx])
@@ -388,14 +391,10 @@ class StepSystem:
         data = np.zeros(self.nnzb * 9) if data is None else data
         active = np.flatnonzero(contact.active)
         if compiled.AVAILABLE:
-            offsets = stencil_offsets((1, 1, 1))
-            m = self.grid.n + 1
-            lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
-            codes = offset_code(offsets[None, :, :] - offsets[:, None, :], self.reach)
+            lin, codes = self._stencil_tables(stencil_offsets((1, 1, 1)))
             compiled.add_corner_blocks(active, self.corners.N, np.ascontiguousarray(contact.stiffness),
                                        self._anchor_node(self.corner_anchor).astype(np.int64),
-                                       lin.astype(np.int64), codes.astype(np.int64), self.posmap,
-                                       self.codes, data)
+                                       lin, codes, self.posmap, self.codes, data)
             return data
         active = active[np.argsort(self.corners.cell[active], kind="stable")]
         offsets = stencil_offsets((1, 1, 1))
@@ -483,6 +482,7 @@ class _FBarCells:
                                      f"first id {int(st.gid[J <= 0][0])}")
         J_cell = np.bincount(self.row, weights=st.v * J, minlength=self.num_cells) / self.v_n
         self.J_bar = J_cell[self.row]
+        self.dF = dF
         self.dF_bar = dF * np.cbrt(self.J_bar / J)[:, None, None]
         self.H = np.zeros(self.size)
         self.G = np.zeros(self.size)

@@ -376,7 +376,6 @@ def gimp_basis_group(sel, xi, volume, v, mx, my, mz, h, S, gradS):
     """The loop of :func:`mpmx.gimp.gimp_basis` for one stencil group (GIMPs ``sel``, shape
     (mx, my, mz)), in the same order of operations: ``S`` (n, s), ``gradS`` (n, s, 3)."""
     sx, sy = mx + 1, my + 1
-    inv_h = 1.0 / h
     g1 = np.array([-1.0, 1.0]) / h
     for r in range(sel.shape[0]):
         p = sel[r]
@@ -396,7 +395,6 @@ def gimp_basis_group(sel, xi, volume, v, mx, my, mz, h, S, gradS):
                         gradS[r, k, 0] += w * (gx * fy * fz)
                         gradS[r, k, 1] += w * (fx * gy * fz)
                         gradS[r, k, 2] += w * (fx * fy * gz)
-    return inv_h
 
 
 @_njit

@@ -184,14 +184,15 @@ def gimp_basis(grid: StructuredGrid, pieces: Pieces, v: np.ndarray) -> GimpBasis
             compiled.gimp_basis_group(sel, np.ascontiguousarray(pieces.xi), np.ascontiguousarray(pieces.volume),
                                       np.ascontiguousarray(v, dtype=float), mx, my, mz, float(grid.h),
                                       S.reshape(sel.size, -1), gradS.reshape(sel.size, -1, 3))
-        N, dN, weight = (N_all[sel], dN_all[sel], weight_all[sel]) if not fast else (None, None, None)
-        for kz in range(mz if not fast else 0):
-            for ky in range(my):
-                for kx in range(mx):
-                    w = weight[:, kx, ky, kz]
-                    for a, (ox, oy, oz) in enumerate(VERTEX_OFFSETS):
-                        S[:, kz + oz, ky + oy, kx + ox] += w * N[:, kx, ky, kz, a]
-                        gradS[:, kz + oz, ky + oy, kx + ox] += w[:, None] * dN[:, kx, ky, kz, a]
+        else:
+            N, dN, weight = N_all[sel], dN_all[sel], weight_all[sel]
+            for kz in range(mz):
+                for ky in range(my):
+                    for kx in range(mx):
+                        w = weight[:, kx, ky, kz]
+                        for a, (ox, oy, oz) in enumerate(VERTEX_OFFSETS):
+                            S[:, kz + oz, ky + oy, kx + ox] += w * N[:, kx, ky, kz, a]
+                            gradS[:, kz + oz, ky + oy, kx + ox] += w[:, None] * dN[:, kx, ky, kz, a]
         offsets = stencil_offsets((mx, my, mz))
         anchor = pieces.first_cell[sel]
         groups.append(StencilGroup(

@@ -163,23 +163,29 @@ class ContactState:
 
 
 def coulomb(f_N: np.ndarray, normal: np.ndarray, f_tr: np.ndarray, mu: np.ndarray,
-            eps_N: np.ndarray, eps_T: np.ndarray):
+            eps_N: np.ndarray, eps_T: np.ndarray, slip_tangent: np.ndarray | None = None):
     """Return mapping onto the Coulomb cone |f_T| <= mu f_N for trial tangential forces ``f_tr``
     (n, 3) with normal forces ``f_N`` (n,) >= 0 along ``normal`` (n, 3). Returns f_T (n, 3), slip
-    (n,) and the tangential part of the corner stiffness -d f_T / d x_c (n, 3, 3)."""
+    (n,) and the tangential part of the corner stiffness -d f_T / d x_c (n, 3, 3).
+
+    ``slip_tangent`` (n,) bool: sticking corners that get the slip stiffness all the same, with
+    eps_T in place of mu f_N eps_T / |f_tr| (the Newton predictor of corners that slipped in the
+    last step); their force is the stick force."""
     P = np.eye(3) - normal[:, :, None] * normal[:, None, :]
     norm = np.linalg.norm(f_tr, axis=1)
     limit = mu * f_N
     # on the cone (a corner that slipped in the last step, before it moves): the slip branch,
     # whose tangent lets the corner keep sliding; the force is the same on either branch
     slip = norm >= limit * (1.0 - 1e-10)
-    safe = np.where(slip, norm, 1.0)
+    sliding = slip if slip_tangent is None else slip | slip_tangent
+    safe = np.where(sliding & (norm > 0.0), norm, 1.0)
     t = f_tr / safe[:, None]
     f_T = np.where(slip[:, None], limit[:, None] * t, f_tr)
     K_stick = eps_T[:, None, None] * P
+    k_t = eps_T * np.where(slip, limit / safe, 1.0)
     K_slip = ((mu * eps_N)[:, None, None] * t[:, :, None] * normal[:, None, :]
-              + (limit * eps_T / safe)[:, None, None] * (P - t[:, :, None] * t[:, None, :]))
-    return f_T, slip, np.where(slip[:, None, None], K_slip, K_stick)
+              + k_t[:, None, None] * (P - t[:, :, None] * t[:, None, :]))
+    return f_T, slip, np.where(sliding[:, None, None], K_slip, K_stick)
 
 
 def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, bodies: list,
@@ -211,18 +217,8 @@ def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, bodies: list,
         u = corners.f_T_old[fric] - corners.eps_T[fric, None] * (x[fric] - corners.X[fric] - corners.db[fric])
         f_tr = u - np.einsum("ci,ci->c", u, n)[:, None] * n
         f_T[fric], slip[fric], K_T = coulomb(f_N[fric], n, f_tr, corners.mu[fric],
-                                             corners.eps_N[fric], corners.eps_T[fric])
-        if predictor:
-            keep = corners.slipped[fric] & ~slip[fric]
-            if keep.any():
-                k = fric[keep]
-                nk = normal[k]
-                norm = np.linalg.norm(f_T[k], axis=1)
-                t = f_T[k] / np.where(norm > 0, norm, 1.0)[:, None]
-                P = np.eye(3) - nk[:, :, None] * nk[:, None, :]
-                K_T[keep] = ((corners.mu[k] * corners.eps_N[k])[:, None, None] * t[:, :, None] * nk[:, None, :]
-                             + (corners.eps_T[k] * np.minimum(1.0, corners.mu[k] * f_N[k] / np.where(norm > 0, norm, 1.0)))[:, None, None]
-                             * (P - t[:, :, None] * t[:, None, :]))
+                                             corners.eps_N[fric], corners.eps_T[fric],
+                                             corners.slipped[fric] if predictor else None)
         force[fric] += f_T[fric]
         stiffness[fric] += K_T
     return ContactState(x=x, gap=gap, normal=normal, force=force, active=active, triangle=triangle,
