@@ -45,3 +45,31 @@ def tangent_fd_error(update, model, dF, be_n, J, h):
             tm = update(model, (np.eye(3) - h * H) @ dF, be_n, J, tangent=False)[1]
             err = max(err, float(np.max(np.abs((tp - tm) / (2 * h) - A[:, :, :, k, l_]))))
     return err, A
+
+
+def free_increment(system, fixed, rng, scale):
+    """The free dofs of a step, a random increment ``du`` of size ``scale`` on them and a random
+    direction for a finite difference (drawn in that order)."""
+    import numpy as np
+
+    free = np.setdiff1d(np.arange(system.num_dofs), fixed)
+    du = np.zeros(system.num_dofs)
+    du[free] = scale * rng.normal(size=free.size)
+    direction = np.zeros(system.num_dofs)
+    direction[free] = rng.normal(size=free.size)
+    return free, du, direction
+
+
+def residual_fd_error(system, free, du, direction, h, K):
+    """Relative error on the ``free`` dofs between the central difference of the residual along
+    ``direction`` (step ``h``) and ``K @ direction``; returns it with the difference ``fd``, the
+    product ``Kd`` and ``K`` as a scipy matrix."""
+    import numpy as np
+
+    from mpmx.fem import to_scipy
+
+    fd = (system.evaluate(du + h * direction, tangent=False)[0]
+          - system.evaluate(du - h * direction, tangent=False)[0]) / (2 * h)
+    K = to_scipy(K)
+    Kd = K @ direction
+    return np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free]), fd, Kd, K

@@ -63,7 +63,7 @@ def test_frictional_tangent_matches_finite_difference(tmp_path):
     """Straddling GIMPs pressed by a plate that also slides in x: sticking and slipping
     corners, old tangential forces; the assembled (non-symmetric) matrix is the derivative."""
     from mpmx.contact.penalty import FrictionHistory
-    from mpmx.fem import to_scipy
+    from conftest import free_increment, residual_fd_error
     from mpmx.log import RunLog
     from mpmx.simulation import setup_step
     from test_tangent import straddling_model
@@ -79,23 +79,15 @@ def test_frictional_tangent_matches_finite_difference(tmp_path):
     model.friction = [FrictionHistory(keys, rng.normal(size=(keys.size, 3)) * 1.5e5)]
     setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
     system = setup.system
-    free = np.setdiff1d(np.arange(system.num_dofs), setup.fixed)
-    du = np.zeros(system.num_dofs)
-    du[free] = 1e-3 * rng.normal(size=free.size)
+    free, du, direction = free_increment(system, setup.fixed, rng, 1e-3)
     r, _, _, K, _, contact = system.evaluate(du)
     slip, stick = contact.slip, contact.active & ~contact.slip
     print(f"{contact.active.sum()} corners in contact: {slip.sum()} slip, {stick.sum()} stick")
     assert slip.sum() >= 10 and stick.sum() >= 10
-    direction = np.zeros(system.num_dofs)
-    direction[free] = rng.normal(size=free.size)
     h = 1e-8
-    fd = (system.evaluate(du + h * direction, tangent=False)[0]
-          - system.evaluate(du - h * direction, tangent=False)[0]) / (2 * h)
     plus = system.evaluate(du + h * direction, tangent=False)[5]
     assert np.array_equal(plus.slip, contact.slip) and np.array_equal(plus.active, contact.active)
-    K = to_scipy(K)
-    Kd = K @ direction
-    rel = np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free])
+    rel, _, _, K = residual_fd_error(system, free, du, direction, h, K)
     print(f"frictional tangent vs finite difference: {rel:.2e}")
     assert rel < 1e-5, rel
     asym = abs(K - K.T).max() / abs(K).max()

@@ -38,13 +38,29 @@ def larger_variant(d):
     d["Solver"]["number of increments"] = 4
 
 
-def run_all(tmp_path, edit, ranks):
-    inp = write_input(tmp_path, edit)
+def run_ranks(tmp_path, inp, ranks):
+    """run_case.py on ``inp`` with each rank count: {ranks: its JSON result}."""
     out = {}
     for n in ranks:
         mpirun(n, HERE / "run_case.py", inp, tmp_path / f"out{n}", tmp_path / f"res{n}.json")
         out[n] = json.loads((tmp_path / f"res{n}.json").read_text())
     return out
+
+
+def run_all(tmp_path, edit, ranks):
+    return run_ranks(tmp_path, write_input(tmp_path, edit), ranks)
+
+
+def run_example(tmp_path, name, edit=None, ranks=(1, 2)):
+    """examples/<name> without VTU/VTK output, ``edit(data)`` applied, on each rank count."""
+    example = Path(__file__).resolve().parents[1] / "examples" / name / "input_data.json"
+    data = json.loads(example.read_text())
+    data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    if edit is not None:
+        edit(data)
+    inp = tmp_path / "input_data.json"
+    inp.write_text(json.dumps(data))
+    return run_ranks(tmp_path, inp, ranks)
 
 
 def assert_same(res, ref):
@@ -76,15 +92,7 @@ def test_sliding_block_with_friction_on_2_ranks(tmp_path):
     """Two rigid bodies, stages and Coulomb friction (the corners' tangential forces are carried
     across ranks and steps; the block starts on one rank and slides into the other: 24 of its 32
     GIMPs migrate): the same forces and positions as in serial."""
-    example = Path(__file__).resolve().parents[1] / "examples" / "sliding_block" / "input_data.json"
-    data = json.loads(example.read_text())
-    data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
-    inp = tmp_path / "input_data.json"
-    inp.write_text(json.dumps(data))
-    res = {}
-    for n in (1, 2):
-        mpirun(n, HERE / "run_case.py", inp, tmp_path / f"out{n}", tmp_path / f"res{n}.json")
-        res[n] = json.loads((tmp_path / f"res{n}.json").read_text())
+    res = run_example(tmp_path, "sliding_block")
     assert res[1]["gids"] == res[2]["gids"]
     np.testing.assert_allclose(res[2]["body_forces"], res[1]["body_forces"], rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(res[2]["x"], res[1]["x"], rtol=0, atol=1e-10)
@@ -94,17 +102,10 @@ def test_sliding_block_with_friction_on_2_ranks(tmp_path):
 def test_footing_with_fbar_plasticity_and_friction_on_2_ranks(tmp_path):
     """examples/strip_footing (von Mises, F-bar: cells couple their GIMPs; mu = 1: slip, the
     line-search retries), 4 increments: the same forces, positions and Newton history."""
-    example = Path(__file__).resolve().parents[1] / "examples" / "strip_footing" / "input_data.json"
-    data = json.loads(example.read_text())
-    data["Rigid body"].update({"prescribed displacement z": -0.016, "friction coefficient": 1.0})
-    data["Solver"]["number of increments"] = 4
-    data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
-    inp = tmp_path / "input_data.json"
-    inp.write_text(json.dumps(data))
-    res = {}
-    for n in (1, 2):
-        mpirun(n, HERE / "run_case.py", inp, tmp_path / f"out{n}", tmp_path / f"res{n}.json")
-        res[n] = json.loads((tmp_path / f"res{n}.json").read_text())
+    def edit(data):
+        data["Rigid body"].update({"prescribed displacement z": -0.016, "friction coefficient": 1.0})
+        data["Solver"]["number of increments"] = 4
+    res = run_example(tmp_path, "strip_footing", edit)
     np.testing.assert_allclose(res[2]["body_forces"], res[1]["body_forces"], rtol=1e-9)
     np.testing.assert_allclose(res[2]["x"], res[1]["x"], rtol=0, atol=1e-12)
     assert [len(e) for e in res[2]["errors"]] == [len(e) for e in res[1]["errors"]]

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from conftest import write_input
+from conftest import free_increment, residual_fd_error, write_input
 from mpmx.config import load_config
 from mpmx.fem import to_scipy
 from mpmx.log import RunLog
@@ -46,23 +46,12 @@ def test_tangent_matches_finite_difference_of_residual(tmp_path):
     setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
     system = setup.system
     assert setup.active_cells.sum() == 18  # the two lower layers hold GIMPs, none is full
-    rng = np.random.default_rng(5)
-    free = np.setdiff1d(np.arange(system.num_dofs), setup.fixed)
-    du = np.zeros(system.num_dofs)
-    du[free] = 1e-3 * rng.normal(size=free.size)
+    free, du, direction = free_increment(system, setup.fixed, np.random.default_rng(5), 1e-3)
     r, _, _, K, _, contact = system.evaluate(du)
     n_active = int(contact.active.sum())
     assert n_active >= 40  # contact really active
     assert np.min(np.abs(contact.gap[contact.active])) > 1e-3  # active set stable under the FD step
-    direction = np.zeros(system.num_dofs)
-    direction[free] = rng.normal(size=free.size)
-    h = 1e-7
-    r_plus = system.evaluate(du + h * direction, tangent=False)[0]
-    r_minus = system.evaluate(du - h * direction, tangent=False)[0]
-    fd = (r_plus - r_minus) / (2 * h)
-    K = to_scipy(K)
-    Kd = K @ direction
-    rel = np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free])
+    rel, fd, Kd, K = residual_fd_error(system, free, du, direction, 1e-7, K)
     print(f"tangent vs finite difference: relative error {rel:.2e}")
     assert rel < 1e-5, rel
     # the check has teeth: dropping the geometric or contact part breaks it
@@ -119,18 +108,9 @@ def test_gimp_spanning_three_cells_widens_the_pattern(tmp_path):
     setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
     system = setup.system
     assert system.reach == 3 and max(max(g.shape) for g in system.basis.groups) == 3
-    rng = np.random.default_rng(7)
-    free = np.setdiff1d(np.arange(system.num_dofs), setup.fixed)
-    du = np.zeros(system.num_dofs)
-    du[free] = 1e-4 * rng.normal(size=free.size)
-    K = to_scipy(system.evaluate(du)[3])
-    direction = np.zeros(system.num_dofs)
-    direction[free] = rng.normal(size=free.size)
-    h = 1e-7
-    fd = (system.evaluate(du + h * direction, tangent=False)[0]
-          - system.evaluate(du - h * direction, tangent=False)[0]) / (2 * h)
-    Kd = K @ direction
-    assert np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free]) < 1e-5
+    free, du, direction = free_increment(system, setup.fixed, np.random.default_rng(7), 1e-4)
+    rel = residual_fd_error(system, free, du, direction, 1e-7, system.evaluate(du)[3])[0]
+    assert rel < 1e-5
 
 
 def test_fbar_tangent_matches_finite_difference(tmp_path):
@@ -141,19 +121,9 @@ def test_fbar_tangent_matches_finite_difference(tmp_path):
     setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
     system = setup.system
     assert system.fbar is not None and system.fbar.num_cells >= 8
-    rng = np.random.default_rng(11)
-    free = np.setdiff1d(np.arange(system.num_dofs), setup.fixed)
-    du = np.zeros(system.num_dofs)
-    du[free] = 1e-3 * rng.normal(size=free.size)
+    free, du, direction = free_increment(system, setup.fixed, np.random.default_rng(11), 1e-3)
     r, _, _, K, _, contact = system.evaluate(du)
-    K = to_scipy(K)
-    direction = np.zeros(system.num_dofs)
-    direction[free] = rng.normal(size=free.size)
-    h = 1e-7
-    fd = (system.evaluate(du + h * direction, tangent=False)[0]
-          - system.evaluate(du - h * direction, tangent=False)[0]) / (2 * h)
-    Kd = K @ direction
-    rel = np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free])
+    rel = residual_fd_error(system, free, du, direction, 1e-7, K)[0]
     print(f"F-bar tangent vs finite difference: {rel:.2e}")
     assert rel < 1e-5, rel
     # the F-bar stress differs from the plain one (the check is not of the plain tangent)
