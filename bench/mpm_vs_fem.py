@@ -19,7 +19,13 @@ roller conditions and solving with the same KSP/PC. Prints a table, the fitted e
 time against GIMP count, and the peak numpy memory per GIMP of an iteration (tracemalloc:
 numpy's allocations, i.e. beyond the mesh and the PETSc matrix, which live in C).
 
-Run: .venv/bin/python bench/mpm_vs_fem.py [--sizes 8 16 24 32] [--solver mumps]
+Both codes are timed in their steady state, as in a run of many steps: mpmx in its second load
+step (the GIMPs deformed by the first, the arrays of that size allocated once before), FEM
+assembling into the matrix it created and assembled once before. The machine is shared with
+other jobs (times of one repetition vary by +-30 %), so the repetitions of both codes are
+interleaved and the fastest of each is shown; the solve is timed once.
+
+Run: .venv/bin/python bench/mpm_vs_fem.py [--sizes 8 16 24 32] [--solver mumps] [--repeats 5]
 """
 from __future__ import annotations
 
@@ -56,7 +62,7 @@ def problem(folder: Path, n: int, solver: str) -> Path:
         "Material": {"number of layers": 1, "layers": [{"type": "Elastic",
                      "assigned material properties": {"E": 1.0e6, "nu": 0.3}}]},
         "Rigid body": {"geometry": "plate.stl", "prescribed displacement z": -0.01, "normal penalty factor": 1000},
-        "Solver": {"solve type": "static", "load type": "rigid body displacement", "number of increments": 1,
+        "Solver": {"solve type": "static", "load type": "rigid body displacement", "number of increments": 2,
                    "linear solver": solver},
         "Output Data": {"vtu data": "no", "vtk data": "no"},
     }
@@ -65,110 +71,167 @@ def problem(folder: Path, n: int, solver: str) -> Path:
     return path
 
 
-def mpm_iteration(path: Path, solver_kind: str, memory: bool = False) -> dict:
-    """Time one Newton iteration of mpmx (step set-up included) on the problem in ``path``."""
-    from mpmx.config import load_config
-    from mpmx.fem import DistributedSystem, LinearSolver
-    from mpmx.log import RunLog
-    from mpmx.simulation import build_model, setup_step, update_points
+class MpmIteration:
+    """mpmx on the problem in ``path``: a first load step (set-up, one Newton iteration, update)
+    brings the GIMPs to a deformed state and the process to its steady state (arrays of the size
+    of the problem allocated once, caches warm); :meth:`time` then times the second step's
+    set-up, first Newton iteration and end-of-increment update, and restores the state after,
+    so that every repetition does the same work."""
 
-    model = build_model(load_config(path), MPI.COMM_WORLD)
-    solver = LinearSolver(MPI.COMM_WORLD, solver_kind)
-    log = RunLog(quiet=True)
-    timer = model.timer
-    timer.reset()
-    if memory:
+    def __init__(self, path: Path, solver_kind: str):
+        from mpmx.config import load_config
+        from mpmx.fem import LinearSolver
+        from mpmx.log import RunLog
+        from mpmx.simulation import build_model
+
+        self.model = build_model(load_config(path), MPI.COMM_WORLD)
+        self.solver = LinearSolver(MPI.COMM_WORLD, solver_kind)
+        self.log = RunLog(quiet=True)
+        self.du = None
+        self._step(0.5, 0.5, LinearSolver(MPI.COMM_WORLD, "cg-gamg"), commit=True)  # the first step
+
+    def _step(self, t_end: float, dt: float, solver, commit: bool) -> dict:
+        from mpmx.fem import DistributedSystem
+        from mpmx.simulation import setup_step, update_points
+
+        model, timer = self.model, self.model.timer
+        st = model.state
+        saved = (st.x, st.F, st.be, st.sigma, st.eps_p, st.v, st.l)
+        timer.reset()
+        t0 = time.perf_counter()
+        setup = setup_step(model, t_end, dt, self.log)
+        system = setup.system
+        r, _, _, K, trial, contact = system.evaluate(np.zeros(system.num_dofs))
+        bg = system.bg
+        if solver is not None:
+            dist = DistributedSystem(MPI.COMM_WORLD, system.touched_blocks, bg.num_blocks, bg.block_range)
+            with timer("solve"):
+                self.du = dist.to_local(solver.solve(K, dist.to_global(-r), setup.fixed))
+        K.destroy()
+        with timer("update"):
+            update_points(model, system, self.du, trial)
+        total = time.perf_counter() - t0
+        if not commit:
+            st.x, st.F, st.be, st.sigma, st.eps_p, st.v, st.l = saved
+        out = {p: timer.totals.get(p, 0.0) for p in MPM_PHASES}
+        out.update(total=total, gimps=st.size, dofs=system.num_dofs, active_corners=int(contact.active.sum()))
+        return out
+
+    def time(self, solve: bool) -> dict:
+        """One timed repetition of the second step (with the linear solve if ``solve``; the
+        update then uses the increment of the last solve)."""
+        return self._step(1.0, 0.5, self.solver if solve else None, commit=False)
+
+    def peak_bytes(self) -> int:
+        """Peak numpy memory of a repetition without the solve (tracemalloc)."""
         tracemalloc.start()
-    t0 = time.perf_counter()
-    setup = setup_step(model, 1.0, 1.0, log)
-    system = setup.system
-    du = np.zeros(system.num_dofs)
-    r, _, _, K, trial, contact = system.evaluate(du)
-    bg = system.bg
-    dist = DistributedSystem(MPI.COMM_WORLD, system.touched_blocks, bg.num_blocks, bg.block_range)
-    with timer("solve"):
-        du = dist.to_local(solver.solve(K, dist.to_global(-r), setup.fixed))
-    K.destroy()
-    with timer("update"):
-        update_points(model, system, du, trial)
-    total = time.perf_counter() - t0
-    out = {p: timer.totals.get(p, 0.0) for p in MPM_PHASES}
-    out.update(total=total, gimps=model.state.size, dofs=system.num_dofs,
-               active_corners=int(contact.active.sum()))
-    if memory:
-        out["peak_bytes"] = tracemalloc.get_traced_memory()[1]
+        self.time(solve=False)
+        peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
-    return out
+        return peak
 
 
-def fem_iteration(n: int, solver_kind: str) -> dict:
+class FemIteration:
     """dolfinx: Jacobian and residual of a compiled neo-Hookean form (8 Gauss points per cell),
-    the same rollers, the same KSP/PC."""
-    import dolfinx
-    import dolfinx.fem.petsc
-    import ufl
-    from petsc4py import PETSc
+    the same rollers, the same KSP/PC. The matrix and vector are created once and assembled
+    once before timing (its steady state, as for mpmx); :meth:`time` times one assembly of
+    both (and the solve if ``solve``)."""
 
-    from mpmx.fem import LinearSolver
+    def __init__(self, n: int, solver_kind: str):
+        import dolfinx
+        import dolfinx.fem.petsc
+        import ufl
+        from petsc4py import PETSc
 
-    comm = MPI.COMM_WORLD
-    msh = dolfinx.mesh.create_box(comm, [np.zeros(3), np.ones(3)], [n, n, n], dolfinx.mesh.CellType.hexahedron)
-    V = dolfinx.fem.VectorFunctionSpace(msh, ("Lagrange", 1))
-    u, w = dolfinx.fem.Function(V), ufl.TestFunction(V)
-    u.interpolate(lambda x: np.stack([0 * x[0], 0 * x[1], -0.01 * x[2]]))
-    E, nu = 1.0e6, 0.3
-    mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
-    F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
-    J = ufl.det(F)
-    psi = mu / 2 * (ufl.tr(F.T * F) - 3) - mu * ufl.ln(J) + lam / 2 * ufl.ln(J) ** 2
-    dx = ufl.Measure("dx", metadata={"quadrature_degree": 2})  # 2x2x2 Gauss points on hexes
-    residual = ufl.inner(ufl.diff(psi, F), ufl.grad(w)) * dx
-    jacobian = ufl.derivative(residual, u, ufl.TrialFunction(V))
-    t_jit = time.perf_counter()
-    a, L = dolfinx.fem.form(jacobian), dolfinx.fem.form(residual)
-    t_jit = time.perf_counter() - t_jit
-    bcs = []
-    for axis, coord in ((0, 0.0), (0, 1.0), (1, 0.0), (1, 1.0), (2, 0.0)):
-        facets = dolfinx.mesh.locate_entities_boundary(msh, 2, lambda x, a=axis, c=coord: np.isclose(x[a], c))
-        dofs = dolfinx.fem.locate_dofs_topological(V.sub(axis), 2, facets)
-        bcs.append(dolfinx.fem.dirichletbc(PETSc.ScalarType(0), dofs, V.sub(axis)))
-    A = dolfinx.fem.petsc.create_matrix(a)
-    b = dolfinx.fem.petsc.create_vector(L)
-    solver = LinearSolver(comm, solver_kind)
-    x = A.createVecRight()
-    t0 = time.perf_counter()
-    A.zeroEntries()
-    dolfinx.fem.petsc.assemble_matrix(A, a, bcs=bcs)
-    A.assemble()
-    with b.localForm() as loc:
-        loc.set(0.0)
-    dolfinx.fem.petsc.assemble_vector(b, L)
-    dolfinx.fem.petsc.apply_lifting(b, [a], [bcs])
-    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-    dolfinx.fem.petsc.set_bc(b, bcs)
-    t_asm = time.perf_counter() - t0
-    t1 = time.perf_counter()
-    solver.ksp.setOperators(A)
-    solver.ksp.solve(b, x)
-    t_solve = time.perf_counter() - t1
-    return {"assembly": t_asm, "solve": t_solve, "total": t_asm + t_solve, "jit": t_jit}
+        from mpmx.fem import LinearSolver
+
+        comm = MPI.COMM_WORLD
+        msh = dolfinx.mesh.create_box(comm, [np.zeros(3), np.ones(3)], [n, n, n], dolfinx.mesh.CellType.hexahedron)
+        V = dolfinx.fem.VectorFunctionSpace(msh, ("Lagrange", 1))
+        u, w = dolfinx.fem.Function(V), ufl.TestFunction(V)
+        u.interpolate(lambda x: np.stack([0 * x[0], 0 * x[1], -0.01 * x[2]]))
+        E, nu = 1.0e6, 0.3
+        mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+        F = ufl.variable(ufl.Identity(3) + ufl.grad(u))
+        J = ufl.det(F)
+        psi = mu / 2 * (ufl.tr(F.T * F) - 3) - mu * ufl.ln(J) + lam / 2 * ufl.ln(J) ** 2
+        dx = ufl.Measure("dx", metadata={"quadrature_degree": 2})  # 2x2x2 Gauss points on hexes
+        residual = ufl.inner(ufl.diff(psi, F), ufl.grad(w)) * dx
+        jacobian = ufl.derivative(residual, u, ufl.TrialFunction(V))
+        t_jit = time.perf_counter()
+        self.a, self.L = dolfinx.fem.form(jacobian), dolfinx.fem.form(residual)
+        self.jit = time.perf_counter() - t_jit
+        self.bcs = []
+        for axis, coord in ((0, 0.0), (0, 1.0), (1, 0.0), (1, 1.0), (2, 0.0)):
+            facets = dolfinx.mesh.locate_entities_boundary(msh, 2, lambda x, a=axis, c=coord: np.isclose(x[a], c))
+            dofs = dolfinx.fem.locate_dofs_topological(V.sub(axis), 2, facets)
+            self.bcs.append(dolfinx.fem.dirichletbc(PETSc.ScalarType(0), dofs, V.sub(axis)))
+        self.A = dolfinx.fem.petsc.create_matrix(self.a)
+        self.b = dolfinx.fem.petsc.create_vector(self.L)
+        self.solver = LinearSolver(comm, solver_kind)
+        self.x = self.A.createVecRight()
+        self._assemble()
+
+    def _assemble(self) -> None:
+        import dolfinx.fem.petsc
+        from petsc4py import PETSc
+
+        A, b = self.A, self.b
+        A.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(A, self.a, bcs=self.bcs)
+        A.assemble()
+        with b.localForm() as loc:
+            loc.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(b, self.L)
+        dolfinx.fem.petsc.apply_lifting(b, [self.a], [self.bcs])
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        dolfinx.fem.petsc.set_bc(b, self.bcs)
+
+    def time(self, solve: bool) -> dict:
+        t0 = time.perf_counter()
+        self._assemble()
+        t_asm = time.perf_counter() - t0
+        t_solve = 0.0
+        if solve:
+            t1 = time.perf_counter()
+            self.solver.ksp.setOperators(self.A)
+            self.solver.ksp.solve(self.b, self.x)
+            t_solve = time.perf_counter() - t1
+        return {"assembly": t_asm, "solve": t_solve, "total": t_asm + t_solve, "jit": self.jit}
+
+
+def measure(path: Path, n: int, solver: str, repeats: int) -> tuple[dict, dict, int]:
+    """Interleaved repetitions of mpmx and FEM (the same machine noise for both); the fastest
+    repetition of each without the solve, with the solve time of the first."""
+    mpm, fem = MpmIteration(path, solver), FemIteration(n, solver)
+    best_mpm = best_fem = None
+    solve_mpm = solve_fem = 0.0
+    for r in range(repeats):
+        m, f = mpm.time(solve=r == 0), fem.time(solve=r == 0)
+        if r == 0:
+            solve_mpm, solve_fem = m["solve"], f["solve"]
+        m_ns, f_ns = m["total"] - m["solve"], f["total"] - f["solve"]
+        if best_mpm is None or m_ns < best_mpm["total"]:
+            best_mpm = dict(m, total=m_ns)
+        if best_fem is None or f_ns < best_fem["total"]:
+            best_fem = dict(f, total=f_ns)
+    best_mpm.update(solve=solve_mpm, total=best_mpm["total"] + solve_mpm)
+    best_fem.update(solve=solve_fem, total=best_fem["total"] + solve_fem)
+    return best_mpm, best_fem, mpm.peak_bytes()
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[8, 16, 24, 32])
     ap.add_argument("--solver", default="mumps")
+    ap.add_argument("--repeats", type=int, default=5, help="timed repetitions (the fastest is shown)")
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        mpm_iteration(problem(folder, 4, args.solver), args.solver)  # warm the JIT caches
-        fem_iteration(4, args.solver)
+        measure(problem(folder, 4, args.solver), 4, args.solver, 1)  # warm the JIT caches
         for n in args.sizes:
-            path = problem(folder, n, args.solver)
-            mpm = mpm_iteration(path, args.solver)
-            mem = mpm_iteration(path, args.solver, memory=True)["peak_bytes"]
-            fem = fem_iteration(n, args.solver)
+            mpm, fem, mem = measure(problem(folder, n, args.solver), n, args.solver, args.repeats)
             rows.append((n, mpm, fem, mem))
             print(f"  done {n}^3", file=sys.stderr, flush=True)
 
@@ -187,8 +250,10 @@ def main(argv=None) -> None:
         t = np.array([r[1]["total"] - r[1]["solve"] for r in rows])
         slope = np.polyfit(np.log(g), np.log(t), 1)[0]
         print(f"fitted exponent of mpmx time (solve excluded) against GIMP count: {slope:.2f}")
-    print("times in s per Newton iteration (step set-up included for mpmx); 'ratio' = mpmx / FEM "
-          "with the solve, 'ratio-solve' without; B/GIMP = peak numpy memory of the iteration per GIMP")
+    print(f"times in s per Newton iteration, the fastest of {args.repeats} interleaved repetitions (the solve "
+          "of the first): mpmx's second load step (set-up, first iteration, update), FEM's assembly "
+          "into its existing matrix; 'ratio' = mpmx / FEM with the solve, 'ratio-solve' without; "
+          "B/GIMP = peak numpy memory of the mpmx step (without the solve) per GIMP")
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ matrix entry). The matrix is PETSc BAIJ with 3x3 blocks in dolfinx's node (block
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -136,13 +137,13 @@ class StepSystem:
         self.fbar = _FBarCells(state, basis, self.grid) if fbar and state.size else None
         with self.timer("pattern"):
             self._build_pattern()
-        self.group_dofs = [self.local_dofs(g.nodes) for g in basis.groups]  # (n, s, 3)
         if self.corners is not None:
             self.corner_dofs = self.local_dofs(self.corners.nodes)  # (nc, 8, 3)
         # dead loads, fixed during the step: gravity f_v = sum_p m_p g S_vp, and forces at points
         # of GIMP domains (traction), spread with the Q1 basis of the GIMP's stencil nodes
         self.f_body = np.zeros(self.num_dofs)
-        for g, dofs in zip(basis.groups, self.group_dofs):
+        dead_loads = body_force is not None or point_forces is not None
+        for g, dofs in zip(basis.groups, self.group_dofs if dead_loads else []):
             if body_force is not None:
                 self.f_body += np.bincount(dofs.ravel(), minlength=self.num_dofs,
                                            weights=(g.S[:, :, None] * body_force[g.gimps][:, None, :]).ravel())
@@ -157,6 +158,12 @@ class StepSystem:
                     N = np.prod(np.clip(1.0 - np.abs(x[k][:, None, :] - X) / self.grid.h, 0.0, None), axis=2)
                     self.f_body += np.bincount(dofs[row[k]].ravel(), minlength=self.num_dofs,
                                                weights=(N[:, :, None] * f[k][:, None, :]).ravel())
+
+    @cached_property
+    def group_dofs(self) -> list[np.ndarray]:
+        """Per stencil group, (n, s, 3) local dofs of each GIMP's stencil (the numpy paths; the
+        compiled kernels find them from the anchor node and :attr:`local_block`)."""
+        return [self.local_dofs(g.nodes) for g in self.basis.groups]
 
     def local_dofs(self, nodes: np.ndarray) -> np.ndarray:
         """(..., 3) local dofs of structured ``nodes`` (...)."""
@@ -176,7 +183,12 @@ class StepSystem:
 
     def _mark_blocks(self, mask: np.ndarray, anchor_node: np.ndarray, offsets: np.ndarray) -> None:
         """Mark the node pairs of stencils with ``offsets`` (s, 3) anchored at ``anchor_node``."""
+        from mpmx import compiled
+
         lin, codes = self._stencil_tables(offsets)
+        if compiled.AVAILABLE:
+            compiled.mark_stencils(mask, np.asarray(anchor_node, dtype=np.int64), lin, codes, self.codes)
+            return
         anchors = np.unique(anchor_node)
         for u in range(len(offsets)):
             rows = (anchors + lin[u]) * self.codes
@@ -184,6 +196,8 @@ class StepSystem:
                 mask[rows + codes[u, w]] = True
 
     def _build_pattern(self) -> None:
+        from mpmx import compiled
+
         grid, bg = self.grid, self.bg
         n_nodes = grid.num_nodes
         # node offsets within one stencil reach as far as its cells per axis
@@ -193,7 +207,7 @@ class StepSystem:
         mask = np.zeros(n_nodes * CODES, dtype=bool)
         mask[bg.owned_nodes * CODES + CODES // 2] = True  # diagonal of every owned row (Dirichlet rows)
         for g in self.basis.groups:
-            self._mark_blocks(mask, self._anchor_node(g.anchor), g.offsets)
+            self._mark_blocks(mask, g.anchor_node, g.offsets)
         if self.fbar is not None:  # F-bar couples every node of the GIMPs of a cell
             for box in self.fbar.boxes:
                 self._mark_blocks(mask, self._anchor_node(box.anchor), box.offsets)
@@ -205,29 +219,40 @@ class StepSystem:
             a, b = bg.block_node[grow // 3], bg.block_node[gcol // 3]
             ghost_keys = a * CODES + offset_code(grid.node_ijk(b) - grid.node_ijk(a), self.reach)
             mask[ghost_keys] = True
-        keys = np.flatnonzero(mask)
-        a = keys // CODES
-        b = grid.node_id(grid.node_ijk(a) + code_offset(keys % CODES, self.reach))
+        m = grid.n + 1
+        d = code_offset(np.arange(CODES), self.reach)
+        shift = (d[:, 0] + m[0] * (d[:, 1] + m[1] * d[:, 2])).astype(np.int64)  # node id of each code
         # local numbering: touched nodes sorted by global block
-        present = np.zeros(n_nodes, dtype=bool)
-        present[a] = True
-        present[b] = True
+        if compiled.AVAILABLE:
+            present = np.zeros(n_nodes, dtype=bool)
+            compiled.touched_nodes(mask, CODES, shift, present)
+        else:
+            keys = np.flatnonzero(mask)
+            a = keys // CODES
+            b = a + shift[keys % CODES]
+            present = np.zeros(n_nodes, dtype=bool)
+            present[a] = True
+            present[b] = True
         touched = np.flatnonzero(present)
-        order_t = np.argsort(bg.node_block[touched])
-        touched = touched[order_t]
+        touched = touched[np.argsort(bg.node_block[touched])]
         self.touched_blocks = bg.node_block[touched]
         self.local_block = np.full(n_nodes, -1, dtype=np.int64)
         self.local_block[touched] = np.arange(touched.size)
         self.num_blocks = touched.size
         self.num_dofs = 3 * touched.size
-        rows, cols = self.local_block[a], self.local_block[b]
-        order = np.argsort(rows * np.int64(self.num_blocks) + cols)  # CSR: by row, then column
         self.posmap = np.full(n_nodes * CODES, -1, dtype=np.int32)  # int32: memory per node
-        self.posmap[keys[order]] = np.arange(keys.size)
-        self.nnzb = keys.size
-        self.indices = cols[order].astype(np.int32)
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.num_blocks))]
-                                     ).astype(np.int32)
+        if compiled.AVAILABLE:  # one pass per node, columns sorted within each row
+            self.indptr, self.indices = compiled.pattern_csr(mask, CODES, shift, self.local_block,
+                                                             self.num_blocks, self.posmap)
+            self.nnzb = self.indices.size
+        else:
+            rows, cols = self.local_block[a], self.local_block[b]
+            order = np.argsort(rows * np.int64(self.num_blocks) + cols)  # CSR: by row, then column
+            self.posmap[keys[order]] = np.arange(keys.size)
+            self.nnzb = keys.size
+            self.indices = cols[order].astype(np.int32)
+            self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.num_blocks))]
+                                         ).astype(np.int32)
         self._ghost_data = None
         if ghost_keys is not None:
             grow, gcol, val = self.ghost
@@ -262,10 +287,12 @@ class StepSystem:
         if self.fbar is not None:
             with self.timer("material"):
                 self.fbar.start(self, du, tangent)
-        for g, dofs in zip(self.basis.groups, self.group_dofs):
-            if self.compiled:
-                self._gimp_group_compiled(g, dofs, du, trial, f_int, data)
+        compiled = self.compiled
+        for i, g in enumerate(self.basis.groups):
+            if compiled:
+                self._gimp_group_compiled(g, du, trial, f_int, data)
                 continue
+            dofs = self.group_dofs[i]
             for lo in range(0, g.size, CHUNK):
                 self._gimp_chunk(g, dofs, slice(lo, min(lo + CHUNK, g.size)), du, trial, f_int, data)
         if self.fbar is not None and tangent:
@@ -305,8 +332,8 @@ class StepSystem:
         return (compiled.AVAILABLE and self.fbar is None and os.environ.get("MPMX_COMPILED", "1") != "0"
                 and all(type(m) is Hencky for m in self.materials))
 
-    def _gimp_group_compiled(self, g: StencilGroup, dofs: np.ndarray, du: np.ndarray,
-                             trial: TrialState, f_int: np.ndarray, data: np.ndarray | None) -> None:
+    def _gimp_group_compiled(self, g: StencilGroup, du: np.ndarray, trial: TrialState,
+                             f_int: np.ndarray, data: np.ndarray | None) -> None:
         """:meth:`_gimp_chunk` for a whole group of Hencky GIMPs, in one compiled pass."""
         from mpmx.compiled import hencky_group
 
@@ -315,9 +342,9 @@ class StepSystem:
         lame = np.array([m.lame for m in self.materials])[st.material]  # (N, 2)
         lin, codes = self._stencil_tables(g.offsets)
         with self.timer("assembly"):
-            bad = hencky_group(du, dofs, g.gradS, idx, st.be, st.F, st.v,
+            bad = hencky_group(du, self.local_block, g.gradS, idx, st.be, st.F, st.v,
                                np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1]),
-                               self._anchor_node(g.anchor).astype(np.int64), lin, codes,
+                               g.anchor_node, lin, codes,
                                self.posmap, self.codes, data is not None,
                                f_int, data if data is not None else np.zeros(0),
                                trial.dF, trial.F, trial.J, trial.be, trial.tau, trial.sigma)

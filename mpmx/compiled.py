@@ -66,36 +66,90 @@ def eigh3(A, w, Q):
         w[i] = a[i, i]
 
 
+def _inline(f):
+    """A helper inlined into its caller (numba IR level): the caller's loop indices stay
+    provably non-negative, so the 8 written-out lanes are consecutive addresses that LLVM's SLP
+    vectoriser packs into SIMD loads, FMAs and stores."""
+    return numba.njit(inline="always", fastmath=True)(f) if numba is not None else f
+
+
+@_inline
+def _comb3_8(dst, i, j, k, b, src, a0, a1, a2):
+    """dst[i, j, k, b, :] = a0 src[0, b, :] + a1 src[1, b, :] + a2 src[2, b, :] (8 lanes)."""
+    dst[i, j, k, b, 0] = a0 * src[0, b, 0] + a1 * src[1, b, 0] + a2 * src[2, b, 0]
+    dst[i, j, k, b, 1] = a0 * src[0, b, 1] + a1 * src[1, b, 1] + a2 * src[2, b, 1]
+    dst[i, j, k, b, 2] = a0 * src[0, b, 2] + a1 * src[1, b, 2] + a2 * src[2, b, 2]
+    dst[i, j, k, b, 3] = a0 * src[0, b, 3] + a1 * src[1, b, 3] + a2 * src[2, b, 3]
+    dst[i, j, k, b, 4] = a0 * src[0, b, 4] + a1 * src[1, b, 4] + a2 * src[2, b, 4]
+    dst[i, j, k, b, 5] = a0 * src[0, b, 5] + a1 * src[1, b, 5] + a2 * src[2, b, 5]
+    dst[i, j, k, b, 6] = a0 * src[0, b, 6] + a1 * src[1, b, 6] + a2 * src[2, b, 6]
+    dst[i, j, k, b, 7] = a0 * src[0, b, 7] + a1 * src[1, b, 7] + a2 * src[2, b, 7]
+
+
+@_inline
+def _axpy3_8(dst, u, i, k, b, src, g0, g1, g2):
+    """dst[u, i, k, b, :] += g0 src[i, 0, k, b, :] + g1 src[i, 1, k, b, :] + g2 src[i, 2, k, b, :]
+    (8 lanes; all loads before the stores)."""
+    x0 = dst[u, i, k, b, 0] + g0 * src[i, 0, k, b, 0] + g1 * src[i, 1, k, b, 0] + g2 * src[i, 2, k, b, 0]
+    x1 = dst[u, i, k, b, 1] + g0 * src[i, 0, k, b, 1] + g1 * src[i, 1, k, b, 1] + g2 * src[i, 2, k, b, 1]
+    x2 = dst[u, i, k, b, 2] + g0 * src[i, 0, k, b, 2] + g1 * src[i, 1, k, b, 2] + g2 * src[i, 2, k, b, 2]
+    x3 = dst[u, i, k, b, 3] + g0 * src[i, 0, k, b, 3] + g1 * src[i, 1, k, b, 3] + g2 * src[i, 2, k, b, 3]
+    x4 = dst[u, i, k, b, 4] + g0 * src[i, 0, k, b, 4] + g1 * src[i, 1, k, b, 4] + g2 * src[i, 2, k, b, 4]
+    x5 = dst[u, i, k, b, 5] + g0 * src[i, 0, k, b, 5] + g1 * src[i, 1, k, b, 5] + g2 * src[i, 2, k, b, 5]
+    x6 = dst[u, i, k, b, 6] + g0 * src[i, 0, k, b, 6] + g1 * src[i, 1, k, b, 6] + g2 * src[i, 2, k, b, 6]
+    x7 = dst[u, i, k, b, 7] + g0 * src[i, 0, k, b, 7] + g1 * src[i, 1, k, b, 7] + g2 * src[i, 2, k, b, 7]
+    dst[u, i, k, b, 0] = x0; dst[u, i, k, b, 1] = x1; dst[u, i, k, b, 2] = x2; dst[u, i, k, b, 3] = x3
+    dst[u, i, k, b, 4] = x4; dst[u, i, k, b, 5] = x5; dst[u, i, k, b, 6] = x6; dst[u, i, k, b, 7] = x7
+
+
 @_njit(fastmath=True)
-def hencky_group(du, dofs, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, ncodes,
+def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, ncodes,
                  tangent, f_int, data, dF_out, F_out, J_out, be_out, tau_out, sigma_out):
     """One stencil group of Hencky GIMPs (sorted by anchor); see the module docstring.
 
-    Inputs per GIMP p of the group (m of them, state index ``idx[p]``): ``dofs`` (m, s, 3)
-    local dofs of its stencil, ``gradS`` (m, s, 3), ``anchor`` (m,) structured node of the
-    stencil's first node; by state index: ``be_n``, ``F_n`` (N, 3, 3), ``v_n`` (N,)
-    start-of-step volume, ``lam``, ``mu`` (N,) Lame constants. The trial state is written by
-    state index too. The
-    stencil's node shifts ``lin`` (s,) and pattern codes ``codes`` (s, s); ``posmap`` and
-    ``ncodes`` of the step's pattern. Adds to ``f_int`` and (``tangent``) ``data``; writes the
-    trial state. Returns the index of the first inverted GIMP or -1.
+    Inputs per GIMP p of the group (m of them, state index ``idx[p]``): ``gradS`` (m, s, 3),
+    ``anchor`` (m,) structured node of the stencil's first node (stencil node k is
+    anchor + lin[k], its dofs 3 local_block[anchor + lin[k]] + (0, 1, 2)); by state index:
+    ``be_n``, ``F_n`` (N, 3, 3), ``v_n`` (N,) start-of-step volume, ``lam``, ``mu`` (N,) Lame
+    constants. The trial state is written by state index too. The stencil's node shifts ``lin``
+    (s,) and pattern codes ``codes`` (s, s); ``posmap`` and ``ncodes`` of the step's pattern.
+    Adds to ``f_int`` and (``tangent``) ``data``; writes the trial state. Returns the index of
+    the first inverted GIMP or -1.
+
+    The tangent a_ijkl = v/J c_ijkl + v sigma_jl delta_ik, with c = A - tau_il delta_jk -
+    tau_jl delta_ik the fully symmetric spatial elasticity of the numpy path's A, is built in
+    Voigt form from the principal frame of b_e: c = sum_ac (D_ac - 2 tau_a delta_ac) N_a (x) N_c
+    + sum_(a<b) G'_ab S_ab (x) S_ab, N_a = n_a n_a^T, S_ab = n_a n_b^T + n_b n_a^T,
+    G'_ab = lam_b (tau_a - tau_b) / (lam_a - lam_b) - tau_b. The element matrix
+    Ke[u, t, i, k] = sum_jl gx_uj a_ijkl gx_tl runs over the stencil nodes t in blocks of 8 SIMD
+    lanes (padded with zero gradients).
     """
-    m, s = dofs.shape[0], dofs.shape[1]
-    buf = np.zeros((s, s, 3, 3))
+    m, s = gradS.shape[0], gradS.shape[1]
+    nb = (s + 7) // 8
+    buf = np.zeros((s, 3, 3, nb, 8))  # summed element matrix [u, i, k, t]
+    T = np.zeros((3, 3, 3, nb, 8))  # [i, j, k, t] = sum_l a_ijkl gx_tl
+    gxT = np.zeros((3, nb, 8))  # spatial gradients [j, t], zero in the padding lanes
+    dof = np.empty(s, dtype=np.int64)
     dF = np.empty((3, 3)); be = np.empty((3, 3)); tmp = np.empty((3, 3))
     w = np.empty(3); Q = np.empty((3, 3)); inv = np.empty((3, 3))
-    gx = np.empty((s, 3)); a = np.empty((3, 3, 3, 3)); T = np.empty((3, s, 3, 3))
-    Nq = np.empty((3, 3, 3)); tau_p = np.empty(3); dtl = np.empty((3, 3)); P = np.empty((3, 3))
+    gx = np.empty((s, 3)); a = np.empty((3, 3, 3, 3)); tau_p = np.empty(3)
+    Dt = np.empty((3, 3)); Gs = np.empty(3); C = np.empty((6, 6))
+    Nv = np.empty((3, 6)); Sv = np.empty((3, 6)); X = np.empty((3, 6))
+    VI = np.array([0, 1, 2, 0, 1, 0]); VJ = np.array([0, 1, 2, 1, 2, 2])  # Voigt pairs
+    V = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2]])  # Voigt index of (i, j)
+    PA = np.array([0, 1, 0]); PB = np.array([1, 2, 2])  # principal pairs a < b
     current = -1
     for p in range(m):
         q = idx[p]
+        for k in range(s):
+            dof[k] = 3 * local_block[anchor[p] + lin[k]]
         # dF = I + sum_s du_s (x) grad S_s
         for i in range(3):
             for j in range(3):
                 dF[i, j] = 1.0 if i == j else 0.0
         for k in range(s):
             for i in range(3):
-                u = du[dofs[p, k, i]]
+                u = du[dof[k] + i]
                 for j in range(3):
                     dF[i, j] += u * gradS[p, k, j]
         # F = dF F_n, J = det F
@@ -106,10 +160,9 @@ def hencky_group(du, dofs, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, cod
                     acc += dF[i, k] * F_n[q, k, j]
                 F_out[q, i, j] = acc
                 dF_out[q, i, j] = dF[i, j]
-        Fp = F_out[q]
-        J = (Fp[0, 0] * (Fp[1, 1] * Fp[2, 2] - Fp[1, 2] * Fp[2, 1])
-             - Fp[0, 1] * (Fp[1, 0] * Fp[2, 2] - Fp[1, 2] * Fp[2, 0])
-             + Fp[0, 2] * (Fp[1, 0] * Fp[2, 1] - Fp[1, 1] * Fp[2, 0]))
+        J = (F_out[q, 0, 0] * (F_out[q, 1, 1] * F_out[q, 2, 2] - F_out[q, 1, 2] * F_out[q, 2, 1])
+             - F_out[q, 0, 1] * (F_out[q, 1, 0] * F_out[q, 2, 2] - F_out[q, 1, 2] * F_out[q, 2, 0])
+             + F_out[q, 0, 2] * (F_out[q, 1, 0] * F_out[q, 2, 1] - F_out[q, 1, 1] * F_out[q, 2, 0]))
         if J <= 0.0:
             return p
         J_out[q] = J
@@ -165,89 +218,68 @@ def hencky_group(du, dofs, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, cod
                 for l in range(3):
                     acc += gradS[p, k, l] * inv[l, j]
                 gx[k, j] = acc
+                gxT[j, k // 8, k % 8] = acc
         # internal force f_(k, i) += sum_j gx_kj v sigma_ij
         for k in range(s):
             for i in range(3):
                 acc = 0.0
                 for j in range(3):
                     acc += gx[k, j] * sigma_out[q, i, j]
-                f_int[dofs[p, k, i]] += v * acc
+                f_int[dof[k] + i] += v * acc
         if not tangent:
             continue
-        # spectral tangent: M_aacc = d tau_a / d lam_c, M_abab = M_abba = G_ab / 2 (a != b);
-        # A_ijkl = 2 C_ijkn b_nl with C = Q M Q (four indices); a = A v / J - v sigma_il d_jk
-        for c in range(3):
-            for d in range(3):
-                dtl[c, d] = (lam[q] + (2.0 * mu[q] if c == d else 0.0)) * 0.5 / w[d]
-        for c in range(3):
-            for i in range(3):
-                for j in range(3):
-                    Nq[c, i, j] = Q[i, c] * Q[j, c]
-        for i in range(3):
-            for j in range(3):
-                for k in range(3):
-                    for l in range(3):
-                        a[i, j, k, l] = 0.0
-        # C . b_e: N_c b_e = lam_c N_c, so the diagonal part is sum_a N_a (x) P_a with
-        # P_a = sum_c 2 (d tau_a / d lam_c) lam_c N_c; then the off-diagonal pairs
-        for ca in range(3):
-            for k in range(3):
-                for l in range(3):
-                    acc = 0.0
-                    for cc in range(3):
-                        acc += 2.0 * dtl[ca, cc] * w[cc] * Nq[cc, k, l]
-                    P[k, l] = acc
-            for i in range(3):
-                for j in range(3):
-                    x = Nq[ca, i, j]
-                    for k in range(3):
-                        for l in range(3):
-                            a[i, j, k, l] += x * P[k, l]
-        for ca in range(3):
-            for cb in range(ca + 1, 3):
-                la, lb = w[ca], w[cb]
-                if abs(la - lb) <= 1e-10 * max(abs(la), abs(lb)):
-                    G = dtl[ca, ca] - dtl[ca, cb]
-                else:
-                    G = (tau_p[ca] - tau_p[cb]) / (la - lb)
-                # 2 * (G / 2) * S_ab (x) (S_ab b_e),  S_ab = q_a q_b^T + q_b q_a^T
-                for i in range(3):
-                    for j in range(3):
-                        Sij = Q[i, ca] * Q[j, cb] + Q[i, cb] * Q[j, ca]
-                        if Sij == 0.0:
-                            continue
-                        for k in range(3):
-                            for l in range(3):
-                                Sb = Q[k, ca] * Q[l, cb] * lb + Q[k, cb] * Q[l, ca] * la
-                                a[i, j, k, l] += G * Sij * Sb
+        # principal moduli of c, times v / J: D - 2 diag(tau) and the shear moduli G'_ab
         scale = v / J
+        for ca in range(3):
+            for cc in range(3):
+                Dt[ca, cc] = scale * (lam[q] + (2.0 * mu[q] - 2.0 * tau_p[ca] if ca == cc else 0.0))
+        for r in range(3):
+            ca, cb = PA[r], PB[r]
+            la, lb = w[ca], w[cb]
+            if abs(la - lb) <= 1e-10 * max(abs(la), abs(lb)):  # the limit for equal eigenvalues
+                G = (lam[q] + 2.0 * mu[q]) * 0.5 / la - lam[q] * 0.5 / lb
+            else:
+                G = (tau_p[ca] - tau_p[cb]) / (la - lb)
+            Gs[r] = scale * (G * lb - tau_p[cb])
+        # Voigt vectors of N_a and S_ab, then C = sum Dt_ac N_a N_c^T + sum G'_r S_r S_r^T
+        for I in range(6):
+            i, j = VI[I], VJ[I]
+            for ca in range(3):
+                Nv[ca, I] = Q[i, ca] * Q[j, ca]
+            for r in range(3):
+                ca, cb = PA[r], PB[r]
+                Sv[r, I] = Q[i, ca] * Q[j, cb] + Q[i, cb] * Q[j, ca]
+        for ca in range(3):
+            for J6 in range(6):
+                X[ca, J6] = Dt[ca, 0] * Nv[0, J6] + Dt[ca, 1] * Nv[1, J6] + Dt[ca, 2] * Nv[2, J6]
+        for I in range(6):
+            for J6 in range(I, 6):
+                x = (Nv[0, I] * X[0, J6] + Nv[1, I] * X[1, J6] + Nv[2, I] * X[2, J6]
+                     + Gs[0] * Sv[0, I] * Sv[0, J6] + Gs[1] * Sv[1, I] * Sv[1, J6]
+                     + Gs[2] * Sv[2, I] * Sv[2, J6])
+                C[I, J6] = x
+                C[J6, I] = x
         for i in range(3):
             for j in range(3):
                 for k in range(3):
                     for l in range(3):
-                        a[i, j, k, l] *= scale
-        for i in range(3):
-            for l in range(3):
-                x = v * sigma_out[q, i, l]
-                for j in range(3):
-                    a[i, j, j, l] -= x
-        # element matrix Ke[u, t, i, k] = sum_jl gx_uj a_ijkl gx_tl, summed per stencil
+                        a[i, j, k, l] = C[V[i, j], V[k, l]] + (v * sigma_out[q, j, l] if i == k else 0.0)
+        # element matrix Ke[u, t, i, k] = sum_j gx_uj T[i, j, k, t], summed per stencil
         if anchor[p] != current:
             if current >= 0:
                 _flush(buf, current, lin, codes, posmap, ncodes, data)
             current = anchor[p]
-        for j in range(3):  # T[j, t, i, k] = sum_l a_ijkl gx_tl
-            for t in range(s):
-                for i in range(3):
-                    for k in range(3):
-                        T[j, t, i, k] = (a[i, j, k, 0] * gx[t, 0] + a[i, j, k, 1] * gx[t, 1]
-                                         + a[i, j, k, 2] * gx[t, 2])
-        for u in range(s):  # buf[u, t, i, k] += sum_j gx_uj T[j, t, i, k], t >= u (Ke symmetric)
+        for i in range(3):
+            for j in range(3):
+                for k in range(3):
+                    for b in range(nb):
+                        _comb3_8(T, i, j, k, b, gxT, a[i, j, k, 0], a[i, j, k, 1], a[i, j, k, 2])
+        for u in range(s):
             g0, g1, g2 = gx[u, 0], gx[u, 1], gx[u, 2]
-            for t in range(u, s):
-                for i in range(3):
-                    for k in range(3):
-                        buf[u, t, i, k] += g0 * T[0, t, i, k] + g1 * T[1, t, i, k] + g2 * T[2, t, i, k]
+            for i in range(3):
+                for k in range(3):
+                    for b in range(nb):
+                        _axpy3_8(buf, u, i, k, b, T, g0, g1, g2)
     if tangent and current >= 0:
         _flush(buf, current, lin, codes, posmap, ncodes, data)
     return -1
@@ -255,25 +287,18 @@ def hencky_group(du, dofs, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, cod
 
 @_njit
 def _flush(buf, anchor, lin, codes, posmap, ncodes, data):
-    """Add the summed element matrix ``buf`` (s, s, 3, 3) of the stencil at ``anchor``."""
+    """Add the summed element matrix ``buf`` (s, 3, 3, nb, 8) [u, i, k, t] of the stencil at
+    ``anchor`` to the BAIJ values ``data`` and clear it."""
     s = buf.shape[0]
     for u in range(s):
         row = (anchor + lin[u]) * ncodes
         for t in range(s):
             base = np.int64(posmap[row + codes[u, t]]) * 9
-            if t >= u:
-                for i in range(3):
-                    for k in range(3):
-                        data[base + 3 * i + k] += buf[u, t, i, k]
-            else:  # the lower blocks mirror the upper ones: Ke[u, t, i, k] = Ke[t, u, k, i]
-                for i in range(3):
-                    for k in range(3):
-                        data[base + 3 * i + k] += buf[t, u, k, i]
-    for u in range(s):
-        for t in range(u, s):
+            tb, tl = t // 8, t % 8
             for i in range(3):
                 for k in range(3):
-                    buf[u, t, i, k] = 0.0
+                    data[base + 3 * i + k] += buf[u, i, k, tb, tl]
+                    buf[u, i, k, tb, tl] = 0.0
 
 
 @_njit
@@ -372,32 +397,6 @@ def corners_near_box(x, l, signs, lo, hi, out):
 
 
 @_njit
-def gimp_basis_group(sel, xi, volume, v, mx, my, mz, h, S, gradS):
-    """The loop of :func:`mpmx.gimp.gimp_basis` for one stencil group (GIMPs ``sel``, shape
-    (mx, my, mz)), in the same order of operations: ``S`` (n, s), ``gradS`` (n, s, 3)."""
-    sx, sy = mx + 1, my + 1
-    g1 = np.array([-1.0, 1.0]) / h
-    for r in range(sel.shape[0]):
-        p = sel[r]
-        for kz in range(mz):
-            for ky in range(my):
-                for kx in range(mx):
-                    w = volume[p, kx, ky, kz] / v[p]
-                    x0, x1, x2 = xi[p, kx, ky, kz, 0], xi[p, kx, ky, kz, 1], xi[p, kx, ky, kz, 2]
-                    for a in range(8):
-                        ox, oy, oz = a & 1, (a >> 1) & 1, (a >> 2) & 1
-                        fx = x0 if ox else 1.0 - x0
-                        fy = x1 if oy else 1.0 - x1
-                        fz = x2 if oz else 1.0 - x2
-                        gx, gy, gz = g1[ox], g1[oy], g1[oz]
-                        k = ((kz + oz) * sy + (ky + oy)) * sx + (kx + ox)
-                        S[r, k] += w * (fx * fy * fz)
-                        gradS[r, k, 0] += w * (gx * fy * fz)
-                        gradS[r, k, 1] += w * (fx * gy * fz)
-                        gradS[r, k, 2] += w * (fx * fy * gz)
-
-
-@_njit
 def add_corner_blocks(sel, N, K, anchor, lin, codes, posmap, ncodes, data):
     """data += N_a N_b K_c [a, b, (i, k)] for the contact corners ``sel``: ``N`` (nc, 8) their Q1
     basis, ``K`` (nc, 3, 3) their stiffness, ``anchor`` (nc,) the first node of their cell."""
@@ -411,3 +410,188 @@ def add_corner_blocks(sel, N, K, anchor, lin, codes, posmap, ncodes, data):
                 for i in range(3):
                     for k in range(3):
                         data[base + 3 * i + k] += w * K[c, i, k]
+
+
+@_njit
+def gimp_spans(x, l, origin, h, n, first, counts):
+    """For the GIMP domains ``x +/- l`` (N, 3): the first cell ``first`` (N, 3) and the number of
+    cells ``counts`` (N, 3) they overlap per axis, clipped to the grid of ``n`` (3,) cells of
+    edge ``h`` from ``origin`` (3,) (the rule of :func:`mpmx.gimp._axis_segments`). Returns a
+    boolean (N,): the domain reached outside the grid by more than a quarter of its half-width."""
+    N = x.shape[0]
+    snap = 1e-9
+    clipped = np.zeros(N, dtype=np.bool_)
+    for p in range(N):
+        for d in range(3):
+            o, m = origin[d], n[d]
+            lo_raw, hi_raw = x[p, d] - l[p, d], x[p, d] + l[p, d]
+            lo = min(max(lo_raw, o), o + m * h)
+            hi = min(max(hi_raw, o), o + m * h)
+            if lo > lo_raw + 0.25 * l[p, d] or hi < hi_raw - 0.25 * l[p, d]:
+                clipped[p] = True
+            f = min(max(np.int64(np.floor((lo - o) / h + snap)), 0), m - 1)
+            e = min(max(np.int64(np.ceil((hi - o) / h - snap)) - 1, 0), m - 1)
+            first[p, d] = f
+            counts[p, d] = max(e, f) - f + 1
+    return clipped
+
+
+@_njit
+def gimp_basis_spans(sel, x, l, v, first, mx, my, mz, origin, h, n, S, gradS, cell_volume, cell_gimps):
+    """The GIMP basis of the GIMPs ``sel`` that overlap (mx, my, mz) cells, straight from their
+    domains (no piece arrays): each piece (the domain cut at cell faces, clipped to the grid) is a
+    Q1 integration point at its centroid weighted by its volume fraction. Writes ``S`` (n, s),
+    ``gradS`` (n, s, 3) (x fastest over the stencil) and adds each piece's volume and a count of 1
+    to its cell in ``cell_volume``, ``cell_gimps`` (num_cells,). Returns the index into ``sel`` of
+    the first GIMP whose clipped domain is empty, or -1."""
+    sx, sy = mx + 1, my + 1
+    nx, ny = n[0], n[1]
+    g1 = np.array([-1.0, 1.0]) / h
+    lx = np.empty(mx); ly = np.empty(my); lz = np.empty(mz)
+    cx = np.empty(mx); cy = np.empty(my); cz = np.empty(mz)
+    for r in range(sel.shape[0]):
+        p = sel[r]
+        for d in range(3):
+            cnt = mx if d == 0 else (my if d == 1 else mz)
+            L = lx if d == 0 else (ly if d == 1 else lz)
+            X = cx if d == 0 else (cy if d == 1 else cz)
+            o, m = origin[d], n[d]
+            lo = min(max(x[p, d] - l[p, d], o), o + m * h)
+            hi = min(max(x[p, d] + l[p, d], o), o + m * h)
+            for k in range(cnt):
+                c = first[p, d] + k
+                a = max(lo, o + c * h)
+                b = min(hi, o + (c + 1) * h)
+                L[k] = max(b - a, 0.0)
+                X[k] = (0.5 * (a + b) - o) / h - c  # reference coordinate of the centroid
+        domain = 0.0
+        for kz in range(mz):
+            for ky in range(my):
+                for kx in range(mx):
+                    domain += lx[kx] * ly[ky] * lz[kz]
+        if domain <= 0.0:
+            return r
+        scale = v[p] / domain
+        for kz in range(mz):
+            for ky in range(my):
+                for kx in range(mx):
+                    vol = lx[kx] * ly[ky] * lz[kz] * scale
+                    if vol <= 0.0:
+                        continue
+                    cell = first[p, 0] + kx + nx * (first[p, 1] + ky + ny * (first[p, 2] + kz))
+                    cell_volume[cell] += vol
+                    cell_gimps[cell] += 1
+                    w = vol / v[p]
+                    x0, x1, x2 = cx[kx], cy[ky], cz[kz]
+                    for a in range(8):
+                        ox, oy, oz = a & 1, (a >> 1) & 1, (a >> 2) & 1
+                        fx = x0 if ox else 1.0 - x0
+                        fy = x1 if oy else 1.0 - x1
+                        fz = x2 if oz else 1.0 - x2
+                        k = ((kz + oz) * sy + (ky + oy)) * sx + (kx + ox)
+                        S[r, k] += w * (fx * fy * fz)
+                        gradS[r, k, 0] += w * (g1[ox] * fy * fz)
+                        gradS[r, k, 1] += w * (fx * g1[oy] * fz)
+                        gradS[r, k, 2] += w * (fx * fy * g1[oz])
+    return -1
+
+
+@_njit
+def count_isolated(first, counts, n, cell_gimps):
+    """Number of GIMPs (spans ``first``, ``counts`` (N, 3)) that share none of their cells with
+    another GIMP: every cell of the span holds one GIMP in ``cell_gimps`` (num_cells,)."""
+    nx, ny = n[0], n[1]
+    isolated = 0
+    for p in range(first.shape[0]):
+        shared = False
+        for kz in range(counts[p, 2]):
+            for ky in range(counts[p, 1]):
+                for kx in range(counts[p, 0]):
+                    cell = first[p, 0] + kx + nx * (first[p, 1] + ky + ny * (first[p, 2] + kz))
+                    if cell_gimps[cell] > 1:
+                        shared = True
+        if not shared:
+            isolated += 1
+    return isolated
+
+
+@_njit
+def mark_stencils(mask, anchor, lin, codes, ncodes):
+    """Set ``mask[(anchor + lin[u]) * ncodes + codes[u, w]]`` for every node pair (u, w) of the
+    stencils at ``anchor`` (n,) (repeats of the previous anchor are skipped: sort them first)."""
+    s = lin.shape[0]
+    last = -1
+    for p in range(anchor.shape[0]):
+        a = anchor[p]
+        if a == last:
+            continue
+        last = a
+        for u in range(s):
+            row = (a + lin[u]) * ncodes
+            for w in range(s):
+                mask[row + codes[u, w]] = True
+
+
+@_njit
+def pattern_csr(mask, ncodes, shift, local_block, num_blocks, posmap):
+    """Block CSR of the node pairs in ``mask`` (num_nodes * ncodes,): node a couples node
+    a + shift[code] for each set entry a * ncodes + code. ``local_block`` (num_nodes,) numbers the
+    rows and columns. Returns indptr (num_blocks + 1,), indices (nnzb,) int32, columns sorted
+    within each row, and writes the CSR position of each set entry to ``posmap``."""
+    num_nodes = mask.shape[0] // ncodes
+    indptr = np.zeros(num_blocks + 1, dtype=np.int32)
+    for a in range(num_nodes):
+        r = local_block[a]
+        for c in range(ncodes):
+            if mask[a * ncodes + c]:
+                indptr[r + 1] += 1
+    for r in range(num_blocks):
+        indptr[r + 1] += indptr[r]
+    indices = np.empty(indptr[num_blocks], dtype=np.int32)
+    col = np.empty(ncodes, dtype=np.int64)
+    code = np.empty(ncodes, dtype=np.int64)
+    for a in range(num_nodes):
+        k = 0
+        for c in range(ncodes):
+            if mask[a * ncodes + c]:
+                col[k] = local_block[a + shift[c]]
+                code[k] = c
+                k += 1
+        for i in range(1, k):  # insertion sort by column (k <= ncodes, nearly sorted)
+            cc, kk = col[i], code[i]
+            j = i - 1
+            while j >= 0 and col[j] > cc:
+                col[j + 1] = col[j]
+                code[j + 1] = code[j]
+                j -= 1
+            col[j + 1] = cc
+            code[j + 1] = kk
+        start = indptr[local_block[a]] if k else 0
+        for i in range(k):
+            indices[start + i] = col[i]
+            posmap[a * ncodes + code[i]] = start + i
+    return indptr, indices
+
+
+@_njit
+def touched_nodes(mask, ncodes, shift, present):
+    """Mark in ``present`` (num_nodes,) the nodes of every pair set in ``mask``."""
+    num_nodes = mask.shape[0] // ncodes
+    for a in range(num_nodes):
+        for c in range(ncodes):
+            if mask[a * ncodes + c]:
+                present[a] = True
+                present[a + shift[c]] = True
+
+
+@_njit
+def move_points(x, sel, S, anchor, lin, local_block, du):
+    """x[sel[p]] += sum_k S[p, k] du(node anchor[p] + lin[k]) for one stencil group; ``du`` by
+    local dof (3 local_block[node] + component)."""
+    for p in range(sel.shape[0]):
+        q = sel[p]
+        for k in range(lin.shape[0]):
+            b = 3 * local_block[anchor[p] + lin[k]]
+            w = S[p, k]
+            for i in range(3):
+                x[q, i] += w * du[b + i]

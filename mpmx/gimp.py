@@ -16,6 +16,7 @@ per axis and the 8 cell vertices.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -121,13 +122,19 @@ class StencilGroup:
     gimps: np.ndarray  # (n,) indices into the GIMP arrays
     anchor: np.ndarray  # (n, 3) int, first cell touched (structured ijk)
     offsets: np.ndarray  # (s, 3) int, stencil node offsets from the anchor cell's first node
-    nodes: np.ndarray  # (n, s) structured node ids
+    anchor_node: np.ndarray  # (n,) int64, structured id of the stencil's first node
+    node_shift: np.ndarray  # (s,) int64, structured id of each stencil node minus anchor_node
     S: np.ndarray  # (n, s) basis values, sum over the stencil is 1
     gradS: np.ndarray  # (n, s, 3) basis gradients [1/m], sum over the stencil is 0
 
     @property
     def size(self) -> int:
         return self.gimps.shape[0]
+
+    @cached_property
+    def nodes(self) -> np.ndarray:
+        """(n, s) structured node ids of the stencils."""
+        return self.anchor_node[:, None] + self.node_shift[None, :]
 
 
 @dataclass
@@ -151,6 +158,32 @@ class GimpBasis:
         return nodes, S, gradS
 
 
+def _group(grid: StructuredGrid, shape, sel: np.ndarray, anchor: np.ndarray, S: np.ndarray,
+           gradS: np.ndarray) -> StencilGroup:
+    offsets = stencil_offsets(shape)
+    m = grid.n + 1
+    shift = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
+    return StencilGroup(shape=tuple(int(s) for s in shape), gimps=sel, anchor=anchor, offsets=offsets,
+                        anchor_node=np.asarray(grid.node_id(anchor), dtype=np.int64),
+                        node_shift=shift.astype(np.int64),
+                        S=S.reshape(sel.size, -1), gradS=gradS.reshape(sel.size, -1, 3))
+
+
+def _shape_groups(grid: StructuredGrid, counts: np.ndarray, first: np.ndarray):
+    """Yield (mx, my, mz) and the GIMPs with that many cells per axis, sorted by first cell (so
+    that GIMPs sharing a stencil are contiguous: the assembly sums their element matrices before
+    scattering them). The sort is stable: GIMPs keep their order from step to step, which makes
+    it cheap."""
+    c = counts.astype(np.int64)
+    base = int(c.max()) + 1 if c.size else 1
+    code = c[:, 0] + base * (c[:, 1] + base * c[:, 2])
+    values = np.flatnonzero(np.bincount(code)) if c.size else []
+    for value in values:
+        sel = np.flatnonzero(code == value) if len(values) > 1 else np.arange(code.size)
+        sel = sel[np.argsort(grid.cell_id(first[sel]), kind="stable")]
+        yield (int(value % base), int(value // base % base), int(value // base**2)), sel
+
+
 def stencil_offsets(shape) -> np.ndarray:
     """(s, 3) node offsets of a stencil of ``shape`` cells per axis, x fastest."""
     mx, my, mz = shape
@@ -159,47 +192,97 @@ def stencil_offsets(shape) -> np.ndarray:
 
 
 def gimp_basis(grid: StructuredGrid, pieces: Pieces, v: np.ndarray) -> GimpBasis:
-    """Accumulate the Q1 basis at the pieces into the GIMP basis S_vp and grad S_vp."""
-    from mpmx import compiled
-
-    fast = compiled.AVAILABLE
-    if not fast:
-        N_all, dN_all = q1_basis(pieces.xi, grid.h)  # (N, Mx, My, Mz, 8), (..., 8, 3)
-        weight_all = pieces.volume / v[:, None, None, None]
-    # group by stencil shape: a small integer code per GIMP (no sort of the rows)
-    c = pieces.counts.astype(np.int64)
-    base = int(c.max()) + 1 if c.size else 1
-    code = c[:, 0] + base * (c[:, 1] + base * c[:, 2])
+    """Accumulate the Q1 basis at the pieces into the GIMP basis S_vp and grad S_vp (numpy; the
+    compiled :func:`locate_gimps` does the same without the piece arrays)."""
+    N_all, dN_all = q1_basis(pieces.xi, grid.h)  # (N, Mx, My, Mz, 8), (..., 8, 3)
+    weight_all = pieces.volume / v[:, None, None, None]
     groups = []
-    for value in np.flatnonzero(np.bincount(code)) if c.size else []:
-        sel = np.flatnonzero(code == value)
-        mx, my, mz = int(value % base), int(value // base % base), int(value // base**2)
-        # sorted by first cell, so that GIMPs sharing a stencil are contiguous (the assembly sums
-        # their element matrices before scattering them); the order within a cell is irrelevant
-        sel = sel[np.argsort(grid.cell_id(pieces.first_cell[sel]), kind="quicksort")]
+    for (mx, my, mz), sel in _shape_groups(grid, pieces.counts, pieces.first_cell):
         sx, sy, sz = mx + 1, my + 1, mz + 1
         S = np.zeros((sel.size, sz, sy, sx))
         gradS = np.zeros((sel.size, sz, sy, sx, 3))
-        if fast:  # the same loop, compiled (bit for bit the same sums)
-            compiled.gimp_basis_group(sel, np.ascontiguousarray(pieces.xi), np.ascontiguousarray(pieces.volume),
-                                      np.ascontiguousarray(v, dtype=float), mx, my, mz, float(grid.h),
-                                      S.reshape(sel.size, -1), gradS.reshape(sel.size, -1, 3))
-        else:
-            N, dN, weight = N_all[sel], dN_all[sel], weight_all[sel]
-            for kz in range(mz):
-                for ky in range(my):
-                    for kx in range(mx):
-                        w = weight[:, kx, ky, kz]
-                        for a, (ox, oy, oz) in enumerate(VERTEX_OFFSETS):
-                            S[:, kz + oz, ky + oy, kx + ox] += w * N[:, kx, ky, kz, a]
-                            gradS[:, kz + oz, ky + oy, kx + ox] += w[:, None] * dN[:, kx, ky, kz, a]
-        offsets = stencil_offsets((mx, my, mz))
-        anchor = pieces.first_cell[sel]
-        groups.append(StencilGroup(
-            shape=(int(mx), int(my), int(mz)), gimps=sel, anchor=anchor, offsets=offsets,
-            nodes=grid.node_id(anchor[:, None, :] + offsets[None]),
-            S=S.reshape(sel.size, -1), gradS=gradS.reshape(sel.size, -1, 3)))
+        N, dN, weight = N_all[sel], dN_all[sel], weight_all[sel]
+        for kz in range(mz):
+            for ky in range(my):
+                for kx in range(mx):
+                    w = weight[:, kx, ky, kz]
+                    for a, (ox, oy, oz) in enumerate(VERTEX_OFFSETS):
+                        S[:, kz + oz, ky + oy, kx + ox] += w * N[:, kx, ky, kz, a]
+                        gradS[:, kz + oz, ky + oy, kx + ox] += w[:, None] * dN[:, kx, ky, kz, a]
+        groups.append(_group(grid, (mx, my, mz), sel, pieces.first_cell[sel], S, gradS))
     return GimpBasis(groups=groups, num_gimps=pieces.volume.shape[0])
+
+
+@dataclass
+class Located:
+    """The GIMP basis of a step and what the step needs to know about the cells (local)."""
+
+    basis: GimpBasis
+    clipped: np.ndarray  # (N,) bool, domain reached outside the grid and was clipped
+    cell_volume: np.ndarray  # (num_cells,) GIMP volume in each cell [m^3] (current volumes)
+    cell_gimps: np.ndarray  # (num_cells,) int, GIMPs with a piece in each cell
+    first: np.ndarray  # (N, 3) int, first cell each GIMP touches per axis
+    counts: np.ndarray  # (N, 3) int, cells each GIMP touches per axis
+
+
+def locate_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarray) -> Located:
+    """Stage 1 on one rank: the GIMP basis of the domains ``x +/- l`` (N, 3) of volumes ``v`` (N,),
+    the GIMP volume and count per cell. Compiled straight from the domains when numba is there
+    (:func:`mpmx.compiled.gimp_basis_spans`: the same pieces without their arrays); otherwise
+    through :func:`split_gimps` and :func:`gimp_basis`. Raises ValueError for a domain entirely
+    outside the grid."""
+    from mpmx import compiled
+
+    if not compiled.AVAILABLE:
+        pieces = split_gimps(grid, x, l, v)
+        basis = gimp_basis(grid, pieces, v)
+        _, ijk, _, vol = pieces.flat()
+        cells = grid.cell_id(ijk)
+        return Located(basis=basis, clipped=pieces.clipped,
+                       cell_volume=np.bincount(cells, weights=vol, minlength=grid.num_cells),
+                       cell_gimps=np.bincount(cells, minlength=grid.num_cells),
+                       first=pieces.first_cell, counts=pieces.counts)
+    x, l, v = (np.ascontiguousarray(a, dtype=float) for a in (x, l, v))
+    n = np.asarray(grid.n, dtype=np.int64)
+    origin = np.asarray(grid.origin, dtype=float)
+    first = np.empty((x.shape[0], 3), dtype=np.int64)
+    counts = np.empty((x.shape[0], 3), dtype=np.int64)
+    clipped = compiled.gimp_spans(x, l, origin, float(grid.h), n, first, counts)
+    cell_volume = np.zeros(grid.num_cells)
+    cell_gimps = np.zeros(grid.num_cells, dtype=np.int64)
+    groups = []
+    for (mx, my, mz), sel in _shape_groups(grid, counts, first):
+        s = (mx + 1) * (my + 1) * (mz + 1)
+        S, gradS = np.zeros((sel.size, s)), np.zeros((sel.size, s, 3))
+        bad = compiled.gimp_basis_spans(sel, x, l, v, first, mx, my, mz, origin, float(grid.h), n,
+                                        S, gradS, cell_volume, cell_gimps)
+        if bad >= 0:
+            empty = np.any(np.minimum(x + l, grid.upper) <= np.maximum(x - l, grid.origin), axis=1)
+            raise ValueError(f"{max(int(empty.sum()), 1)} GIMP domain(s) lie entirely outside the "
+                             f"background mesh (first at x = {x[sel[bad]]})")
+        groups.append(_group(grid, (mx, my, mz), sel, first[sel], S, gradS))
+    return Located(basis=GimpBasis(groups=groups, num_gimps=x.shape[0]), clipped=clipped,
+                   cell_volume=cell_volume, cell_gimps=cell_gimps, first=first, counts=counts)
+
+
+def count_isolated(grid: StructuredGrid, located: Located, cell_gimps: np.ndarray) -> int:
+    """Number of this rank's GIMPs that share no cell with another GIMP, given the (global)
+    GIMP count per cell ``cell_gimps``."""
+    from mpmx import compiled
+
+    if compiled.AVAILABLE:
+        return int(compiled.count_isolated(located.first, located.counts,
+                                           np.asarray(grid.n, dtype=np.int64), cell_gimps))
+    shared = np.zeros(located.first.shape[0], dtype=bool)
+    top = located.counts.max(axis=0) if located.counts.size else np.zeros(3, dtype=int)
+    for dz in range(int(top[2])):
+        for dy in range(int(top[1])):
+            for dx in range(int(top[0])):
+                d = np.array([dx, dy, dz])
+                inside = np.all(d < located.counts, axis=1)
+                cell = grid.cell_id(np.minimum(located.first + d, grid.n - 1))
+                shared |= inside & (cell_gimps[cell] > 1)
+    return int((~shared).sum())
 
 
 def cell_fill_fraction(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:

@@ -137,3 +137,24 @@ def _g(x: float) -> str:
         return f"{x:.3g}"
     except OverflowError:  # an int beyond float
         return f"1e{int(math.log10(x))}"
+
+
+def keep_freed_memory() -> bool:
+    """Ask glibc to keep freed large blocks for reuse instead of returning them to the system.
+
+    Every load step allocates arrays of tens of MB (GIMP basis, trial state, matrix values).
+    glibc serves blocks above its mmap threshold (at most 32 MB by default) with fresh mappings
+    and unmaps them when freed, so each step pays the page faults of first touch again
+    (measured on the 2-core Debian VM: a 64 MB ``np.zeros`` written once took 44 ms, 14 ms once
+    its pages are kept). With a 1 GB threshold and no trimming the freed blocks stay in the heap
+    and the next step reuses them; the resident size stays at the run's peak. Returns whether
+    glibc accepted both settings (False on other C libraries: nothing changes)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, 1 << 30)) and bool(libc.mallopt(M_TRIM_THRESHOLD, 1 << 31))
+    except (OSError, AttributeError):
+        return False

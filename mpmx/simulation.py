@@ -24,8 +24,7 @@ from mpmx.assembly import StepSystem, TrialState
 from mpmx.contact.penalty import FrictionHistory, broad_phase
 from mpmx.contact.rigid import RigidBody
 from mpmx.errors import InputError, SolverError
-from mpmx.gimp import (cell_fill_fraction, cell_gimp_pairs, gimp_basis, gimps_per_cell,
-                       isolated_gimps, split_gimps)
+from mpmx.gimp import cell_fill_fraction, count_isolated, locate_gimps, split_gimps
 from mpmx.grid import StructuredGrid
 from mpmx.loading import LoadPath, load_path
 from mpmx.log import RunLog
@@ -65,6 +64,9 @@ class Model:
 
 def build_model(config: dict, comm: MPI.Comm) -> Model:
     from mpmx.fem import Background  # dolfinx import deferred: config errors come first
+    from mpmx.resources import keep_freed_memory
+
+    keep_freed_memory()  # each step reuses the last step's freed arrays (no page faults)
 
     mesh = config["Mesh"]
     origin = [mesh[f"domain origin {a}"] for a in "xyz"]
@@ -239,24 +241,23 @@ def corner_stiffness(model: Model, state: GimpState) -> np.ndarray:
 
 
 def locate_points(model: Model):
-    """Stage 1: pieces and GIMP basis (local); active and partially filled cells (global)."""
+    """Stage 1: GIMP basis (local); active and partially filled cells (global)."""
     st, grid, comm = model.state, model.grid, model.background.comm
 
     def local():
-        pieces = split_gimps(grid, st.x, st.l, st.v)
-        if pieces.clipped.any():
-            raise FloatingPointError(f"{int(pieces.clipped.sum())} GIMP domain(s) left the background "
-                                     f"mesh (first id {int(st.gid[pieces.clipped][0])})")
-        return pieces, gimp_basis(grid, pieces, st.v)
+        located = locate_gimps(grid, st.x, st.l, st.v)
+        if located.clipped.any():
+            raise FloatingPointError(f"{int(located.clipped.sum())} GIMP domain(s) left the background "
+                                     f"mesh (first id {int(st.gid[located.clipped][0])})")
+        return located
 
-    pieces, basis = collective(comm, local)
-    fill = comm.allreduce(cell_fill_fraction(grid, pieces))
-    pairs = cell_gimp_pairs(grid, pieces)
-    per_cell = comm.allreduce(gimps_per_cell(grid, pairs))
-    n_isolated = comm.allreduce(int(isolated_gimps(st.size, pairs, per_cell).sum()))
+    located = collective(comm, local)
+    fill = comm.allreduce(located.cell_volume) / grid.h**3
+    per_cell = comm.allreduce(located.cell_gimps)
+    n_isolated = comm.allreduce(count_isolated(grid, located, per_cell))
     active = fill > 0.0
     partial = active & (fill < 1.0 - 1e-9)
-    return pieces, basis, active, partial, fill, n_isolated
+    return located.basis, active, partial, fill, n_isolated
 
 
 def contact_search(model: Model, t_end: float, dt: float):
@@ -303,7 +304,7 @@ def traction_forces(model: Model, t_end: float):
 def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
     bg, timer = model.background, model.timer
     with timer("locate"):
-        pieces, basis, active, partial, fill, n_isolated = locate_points(model)
+        basis, active, partial, fill, n_isolated = locate_points(model)
     log.isolated(n_isolated)
     with timer("contact"):
         corners = contact_search(model, t_end, dt)
@@ -452,17 +453,20 @@ def _largest_residual(r_g, free_owned: np.ndarray, bg) -> str:
 def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: TrialState) -> None:
     """Stage 4: commit the converged increment (local dofs ``du``) to this rank's GIMPs; the
     mesh is reset by not moving it."""
+    from mpmx import compiled
+
     st = model.state
     x = st.x.copy()
-    for g, dofs in zip(system.basis.groups, system.group_dofs):
-        x[g.gimps] += np.einsum("ps,psi->pi", g.S, du[dofs])
+    for i, g in enumerate(system.basis.groups):
+        if compiled.AVAILABLE:
+            compiled.move_points(x, g.gimps, g.S, g.anchor_node, g.node_shift, system.local_block, du)
+        else:
+            x[g.gimps] += np.einsum("ps,psi->pi", g.S, du[system.group_dofs[i]])
     st.x = x
     st.F, st.be, st.sigma = trial.F, trial.be, trial.sigma
     st.eps_p = st.eps_p + trial.deps_p
     st.v = trial.J * st.v0
     # domain half-widths follow the stretch: l = l0 diag(U), U = sqrt(F^T F)
-    from mpmx import compiled
-
     if compiled.AVAILABLE:
         U_diag = np.empty((st.size, 3))
         compiled.stretch_diagonal(np.ascontiguousarray(trial.F), U_diag)

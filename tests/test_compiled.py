@@ -87,21 +87,30 @@ def test_corners_near_box_matches_numpy():
     assert 100 < n < 8000 and np.array_equal(out[:n], ref)
 
 
-def test_gimp_basis_bit_for_bit(tmp_path, monkeypatch):
-    from mpmx.gimp import gimp_basis, split_gimps
+def test_located_basis_equals_pieces_path(tmp_path, monkeypatch):
+    """The compiled stage 1 (basis straight from the domains) against split_gimps + gimp_basis."""
+    from mpmx.gimp import count_isolated, locate_gimps
     from test_tangent import straddling_model
 
     model = straddling_model(tmp_path)
     st, grid = model.state, model.grid
     st.l = st.l * np.array([1.7, 1.0, 2.3])  # stencils over 2 and 3 cells too
-    pieces = split_gimps(grid, st.x, st.l, st.v)
-    fast = gimp_basis(grid, pieces, st.v)
+    fast = locate_gimps(grid, st.x, st.l, st.v)
     monkeypatch.setattr(compiled, "AVAILABLE", False)
-    slow = gimp_basis(grid, pieces, st.v)
-    assert len(fast.groups) == len(slow.groups) >= 3
-    for a, b in zip(fast.groups, slow.groups):
-        assert a.shape == b.shape and np.array_equal(a.gimps, b.gimps)
-        assert np.array_equal(a.S, b.S) and np.array_equal(a.gradS, b.gradS)
+    slow = locate_gimps(grid, st.x, st.l, st.v)
+    assert len(fast.basis.groups) == len(slow.basis.groups) >= 3
+    for a, b in zip(fast.basis.groups, slow.basis.groups):
+        assert a.shape == b.shape and np.array_equal(a.gimps, b.gimps) and np.array_equal(a.nodes, b.nodes)
+        assert np.allclose(a.S, b.S, rtol=0, atol=1e-15) and np.allclose(a.gradS, b.gradS, rtol=0, atol=1e-15 / grid.h)
+    assert np.allclose(fast.cell_volume, slow.cell_volume, rtol=1e-14, atol=0)
+    assert np.array_equal(fast.cell_gimps, slow.cell_gimps) and np.array_equal(fast.clipped, slow.clipped)
+    assert np.array_equal(fast.first, slow.first) and np.array_equal(fast.counts, slow.counts)
+    per_cell = fast.cell_gimps.copy()
+    per_cell[per_cell > 0] = 1  # pretend every cell holds one GIMP: all are isolated
+    n_fast = count_isolated(grid, fast, per_cell)
+    monkeypatch.setattr(compiled, "AVAILABLE", True)
+    assert n_fast == count_isolated(grid, slow, per_cell) == st.size
+    assert count_isolated(grid, fast, fast.cell_gimps) == 0
 
 
 def test_contact_blocks_equal_numpy(tmp_path, monkeypatch):
@@ -116,3 +125,18 @@ def test_contact_blocks_equal_numpy(tmp_path, monkeypatch):
     monkeypatch.setattr(compiled, "AVAILABLE", False)
     slow = system._contact_data(contact)
     assert np.allclose(fast, slow, rtol=1e-13, atol=1e-13 * np.abs(slow).max())
+
+
+def test_pattern_equals_numpy(tmp_path, monkeypatch):
+    """The compiled matrix pattern (marks, touched nodes, CSR with sorted columns, positions)
+    is the numpy one, entry for entry."""
+    from test_tangent import straddling_model
+
+    model = straddling_model(tmp_path)
+    system = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system
+    fast = [a.copy() for a in (system.indptr, system.indices, system.posmap, system.local_block)]
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    system._build_pattern()
+    slow = (system.indptr, system.indices, system.posmap, system.local_block)
+    assert system.nnzb > 1000
+    assert all(np.array_equal(a, b) for a, b in zip(fast, slow))
