@@ -8,7 +8,7 @@ pressed into the top face so contact is active) time one mpmx Newton iteration s
   material  deformation gradient, Hencky stress and consistent tangent
   assembly  internal force, element matrices, scatter into the PETSc BAIJ matrix
   contact   broad phase (step) + narrow phase (iteration), corner forces and stiffness
-  ghost     ghost-penalty matrix by dolfinx (step) and its product (iteration)
+  ghost     ghost-penalty entries of the cut cells' faces (step) and their product (iteration)
   bcs       Dirichlet dofs of the step
   solve     PETSc KSP (same KSP/PC for both codes)
   update    end-of-increment GIMP update
@@ -19,11 +19,15 @@ roller conditions and solving with the same KSP/PC. Prints a table, the fitted e
 time against GIMP count, and the peak numpy memory per GIMP of an iteration (tracemalloc:
 numpy's allocations, i.e. beyond the mesh and the PETSc matrix, which live in C).
 
-Both codes are timed in their steady state, as in a run of many steps: mpmx in its second load
-step (the GIMPs deformed by the first, the arrays of that size allocated once before), FEM
-assembling into the matrix it created and assembled once before. The machine is shared with
-other jobs (times of one repetition vary by +-30 %), so the repetitions of both codes are
-interleaved and the fastest of each is shown; the solve is timed once.
+Two rows per mesh. Step 1: mpmx's first load step from the undeformed body (GIMP domains
+aligned with the cells: 8-node stencils like FEM's Gauss points, b_e = I, no cut cell). Step 2:
+after step 1 is committed, the same step again from the deformed body: most GIMPs now straddle
+a cell face (12-node stencils, about 2.3 times the matrix entries per point), the eigenvectors
+of b_e are not trivial and the top cells are partly filled, so the ghost penalty is on. FEM is
+timed assembling into the matrix it created and assembled once before; mpmx repetitions after
+the first find the arrays of that size already allocated (both: the steady state of a run).
+The machine is shared with other jobs (one repetition varies by +-30 %), so the repetitions of
+both codes are interleaved and the fastest of each is shown; the solve is timed once.
 
 Run: .venv/bin/python bench/mpm_vs_fem.py [--sizes 8 16 24 32] [--solver mumps] [--repeats 5]
 """
@@ -72,11 +76,13 @@ def problem(folder: Path, n: int, solver: str) -> Path:
 
 
 class MpmIteration:
-    """mpmx on the problem in ``path``: a first load step (set-up, one Newton iteration, update)
-    brings the GIMPs to a deformed state and the process to its steady state (arrays of the size
-    of the problem allocated once, caches warm); :meth:`time` then times the second step's
-    set-up, first Newton iteration and end-of-increment update, and restores the state after,
-    so that every repetition does the same work."""
+    """mpmx on the problem in ``path``, two load steps of 0.005 m each. :meth:`time` times the
+    set-up, first Newton iteration and end-of-increment update of step 1 (from the undeformed
+    body: GIMP domains aligned with the cells, 8-node stencils, b_e = I, no cut cell) or of
+    step 2 (after step 1 is committed: most GIMPs now straddle a cell face, 12-node stencils,
+    the top cells partly filled so the ghost penalty is on), and restores the state after, so
+    that every repetition does the same work. Repetitions after the first find the arrays of
+    that size already allocated (the steady state of a run)."""
 
     def __init__(self, path: Path, solver_kind: str):
         from mpmx.config import load_config
@@ -88,15 +94,15 @@ class MpmIteration:
         self.solver = LinearSolver(MPI.COMM_WORLD, solver_kind)
         self.log = RunLog(quiet=True)
         self.du = None
-        self._step(0.5, 0.5, LinearSolver(MPI.COMM_WORLD, "cg-gamg"), commit=True)  # the first step
+        self.step = 1
 
-    def _step(self, t_end: float, dt: float, solver, commit: bool) -> dict:
+    def _run(self, t_end: float, dt: float, solver, commit: bool) -> dict:
         from mpmx.fem import DistributedSystem
         from mpmx.simulation import setup_step, update_points
 
         model, timer = self.model, self.model.timer
         st = model.state
-        saved = (st.x, st.F, st.be, st.sigma, st.eps_p, st.v, st.l)
+        saved = (st.x, st.F, st.be, st.sigma, st.eps_p, st.v, st.l, model.eig_hint)
         timer.reset()
         t0 = time.perf_counter()
         setup = setup_step(model, t_end, dt, self.log)
@@ -112,20 +118,32 @@ class MpmIteration:
             update_points(model, system, self.du, trial)
         total = time.perf_counter() - t0
         if not commit:
-            st.x, st.F, st.be, st.sigma, st.eps_p, st.v, st.l = saved
+            st.x, st.F, st.be, st.sigma, st.eps_p, st.v, st.l, model.eig_hint = saved
         out = {p: timer.totals.get(p, 0.0) for p in MPM_PHASES}
-        out.update(total=total, gimps=st.size, dofs=system.num_dofs, active_corners=int(contact.active.sum()))
+        stencils = sum(g.size * len(g.offsets) for g in system.basis.groups) / st.size
+        out.update(total=total, gimps=st.size, dofs=system.num_dofs, stencil=stencils,
+                   active_corners=int(contact.active.sum()))
         return out
 
-    def time(self, solve: bool) -> dict:
-        """One timed repetition of the second step (with the linear solve if ``solve``; the
-        update then uses the increment of the last solve)."""
-        return self._step(1.0, 0.5, self.solver if solve else None, commit=False)
+    def time(self, step: int, solve: bool) -> dict:
+        """One timed repetition of load step ``step`` (1 or 2; once step 2 is asked for, step 1
+        is committed and cannot be timed again), with the linear solve if ``solve`` (otherwise
+        the update uses the increment of the last solve)."""
+        from mpmx.fem import LinearSolver
 
-    def peak_bytes(self) -> int:
-        """Peak numpy memory of a repetition without the solve (tracemalloc)."""
+        if step == 2 and self.step == 1:  # commit step 1 (CG-GAMG: its increment only seeds step 2)
+            self.du = None
+            self._run(0.5, 0.5, LinearSolver(MPI.COMM_WORLD, "cg-gamg"), commit=True)
+            self.step = 2
+        t_end = 0.5 * step
+        if self.du is None and not solve:
+            self._run(t_end, 0.5, self.solver, commit=False)
+        return self._run(t_end, 0.5, self.solver if solve else None, commit=False)
+
+    def peak_bytes(self, step: int) -> int:
+        """Peak numpy memory of a repetition of ``step`` without the solve (tracemalloc)."""
         tracemalloc.start()
-        self.time(solve=False)
+        self.time(step, solve=False)
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         return peak
@@ -200,24 +218,30 @@ class FemIteration:
         return {"assembly": t_asm, "solve": t_solve, "total": t_asm + t_solve, "jit": self.jit}
 
 
-def measure(path: Path, n: int, solver: str, repeats: int) -> tuple[dict, dict, int]:
-    """Interleaved repetitions of mpmx and FEM (the same machine noise for both); the fastest
-    repetition of each without the solve, with the solve time of the first."""
+def measure(path: Path, n: int, solver: str, repeats: int) -> list[tuple[dict, dict, int]]:
+    """For step 1 and step 2 of mpmx: interleaved repetitions of mpmx and FEM (the same machine
+    noise for both); the fastest repetition of each without the solve, plus the solve time of
+    the first repetition. Returns [(mpm, fem, peak bytes)] for the two steps."""
     mpm, fem = MpmIteration(path, solver), FemIteration(n, solver)
-    best_mpm = best_fem = None
-    solve_mpm = solve_fem = 0.0
-    for r in range(repeats):
-        m, f = mpm.time(solve=r == 0), fem.time(solve=r == 0)
-        if r == 0:
-            solve_mpm, solve_fem = m["solve"], f["solve"]
-        m_ns, f_ns = m["total"] - m["solve"], f["total"] - f["solve"]
-        if best_mpm is None or m_ns < best_mpm["total"]:
-            best_mpm = dict(m, total=m_ns)
-        if best_fem is None or f_ns < best_fem["total"]:
-            best_fem = dict(f, total=f_ns)
-    best_mpm.update(solve=solve_mpm, total=best_mpm["total"] + solve_mpm)
-    best_fem.update(solve=solve_fem, total=best_fem["total"] + solve_fem)
-    return best_mpm, best_fem, mpm.peak_bytes()
+    rows = []
+    for step in (1, 2):
+        best_mpm = best_fem = None
+        solve_mpm = solve_fem = 0.0
+        for r in range(repeats):
+            m = mpm.time(step, solve=r == 0)
+            f = fem.time(solve=r == 0 and step == 1)
+            if r == 0:
+                solve_mpm = m["solve"]
+                solve_fem = f["solve"] if step == 1 else rows[0][1]["solve"]
+            m_ns, f_ns = m["total"] - m["solve"], f["total"] - f["solve"]
+            if best_mpm is None or m_ns < best_mpm["total"]:
+                best_mpm = dict(m, total=m_ns)
+            if best_fem is None or f_ns < best_fem["total"]:
+                best_fem = dict(f, total=f_ns)
+        best_mpm.update(solve=solve_mpm, total=best_mpm["total"] + solve_mpm)
+        best_fem.update(solve=solve_fem, total=best_fem["total"] + solve_fem)
+        rows.append((best_mpm, best_fem, mpm.peak_bytes(step)))
+    return rows
 
 
 def main(argv=None) -> None:
@@ -231,29 +255,33 @@ def main(argv=None) -> None:
         folder = Path(tmp)
         measure(problem(folder, 4, args.solver), 4, args.solver, 1)  # warm the JIT caches
         for n in args.sizes:
-            mpm, fem, mem = measure(problem(folder, n, args.solver), n, args.solver, args.repeats)
-            rows.append((n, mpm, fem, mem))
+            for step, (mpm, fem, mem) in enumerate(measure(problem(folder, n, args.solver), n, args.solver,
+                                                           args.repeats), start=1):
+                rows.append((n, step, mpm, fem, mem))
             print(f"  done {n}^3", file=sys.stderr, flush=True)
 
-    head = ["cells", "GIMPs", "dofs"] + MPM_PHASES + ["mpm", "mpm-solve", "fem", "fem-solve",
-                                                      "ratio", "ratio-solve", "B/GIMP"]
-    print(" ".join(f"{h:>9s}" for h in head))
-    for n, mpm, fem, mem in rows:
+    head = ["cells", "step", "GIMPs", "nodes/GIMP", "dofs"] + MPM_PHASES + [
+        "mpm", "mpm-solve", "fem", "fem-solve", "ratio", "ratio-solve", "B/GIMP"]
+    print(" ".join(f"{h:>10s}" for h in head))
+    for n, step, mpm, fem, mem in rows:
         mpm_ns = mpm["total"] - mpm["solve"]
         fem_ns = fem["total"] - fem["solve"]
-        vals = [n**3, mpm["gimps"], mpm["dofs"]] + [mpm[p] for p in MPM_PHASES] + [
+        vals = [n**3, step, mpm["gimps"], mpm["stencil"], mpm["dofs"]] + [mpm[p] for p in MPM_PHASES] + [
             mpm["total"], mpm_ns, fem["total"], fem_ns, mpm["total"] / fem["total"], mpm_ns / fem_ns,
             mem / mpm["gimps"]]
-        print(" ".join(f"{v:9d}" if isinstance(v, (int, np.integer)) else f"{v:9.3f}" for v in vals))
-    if len(rows) >= 2:
-        g = np.array([r[1]["gimps"] for r in rows], dtype=float)
-        t = np.array([r[1]["total"] - r[1]["solve"] for r in rows])
-        slope = np.polyfit(np.log(g), np.log(t), 1)[0]
-        print(f"fitted exponent of mpmx time (solve excluded) against GIMP count: {slope:.2f}")
+        print(" ".join(f"{v:10d}" if isinstance(v, (int, np.integer)) else f"{v:10.3f}" for v in vals))
+    for step in (1, 2):
+        sel = [r for r in rows if r[1] == step]
+        if len(sel) >= 2:
+            g = np.array([r[2]["gimps"] for r in sel], dtype=float)
+            t = np.array([r[2]["total"] - r[2]["solve"] for r in sel])
+            slope = np.polyfit(np.log(g), np.log(t), 1)[0]
+            print(f"step {step}: fitted exponent of mpmx time (solve excluded) against GIMP count: {slope:.2f}")
     print(f"times in s per Newton iteration, the fastest of {args.repeats} interleaved repetitions (the solve "
-          "of the first): mpmx's second load step (set-up, first iteration, update), FEM's assembly "
+          "of the first): mpmx's load step 1 or 2 (set-up, first iteration, update), FEM's assembly "
           "into its existing matrix; 'ratio' = mpmx / FEM with the solve, 'ratio-solve' without; "
-          "B/GIMP = peak numpy memory of the mpmx step (without the solve) per GIMP")
+          "nodes/GIMP = mean stencil size; B/GIMP = peak numpy memory of the mpmx step (without "
+          "the solve) per GIMP")
 
 
 if __name__ == "__main__":

@@ -74,6 +74,7 @@ class TrialState:
     tau: np.ndarray  # (N, 3, 3) Kirchhoff stress [Pa]
     sigma: np.ndarray  # (N, 3, 3) Cauchy stress [Pa]
     deps_p: np.ndarray  # (N,) increment of equivalent plastic strain
+    Q: np.ndarray | None = None  # (N, 3, 3) eigenvectors of b_e (compiled Hencky path), or None
 
 
 def material_update(state: GimpState, materials, dF: np.ndarray, sel: np.ndarray | None = None,
@@ -122,13 +123,21 @@ class StepSystem:
     def __init__(self, state: GimpState, materials, basis: GimpBasis, background,
                  ghost, corners: ContactCorners | None, bodies: list,
                  timer: Timer | None = None, body_force: np.ndarray | None = None,
-                 point_forces=None, fbar: bool = False):
+                 point_forces=None, fbar: bool = False, eig_hint: np.ndarray | None = None):
         self.state = state
+        # eigenvectors of b_e from the last evaluation (or the last step): where the Jacobi
+        # iterations of the compiled kernel start (identity when unknown; speed only)
+        self.eig_hint = eig_hint if eig_hint is not None and eig_hint.shape == (state.size, 3, 3) else None
         self.materials = materials
         self.basis = basis
         self.bg = background
         self.grid: StructuredGrid = background.grid
-        self.ghost = ghost  # (global rows, global cols, values) or None
+        from mpmx import compiled as _compiled
+
+        # ghost penalty: GhostFaces (compiled: face stencils) or None; the numpy path takes it
+        # as global COO entries (rows, cols, values)
+        self.ghost_faces = ghost if _compiled.AVAILABLE else None
+        self.ghost = ghost.coo(background) if ghost is not None and not _compiled.AVAILABLE else None
         self.corners = corners if corners is not None and corners.size else None
         self.bodies: list[RigidBody] = list(bodies or [])
         self.timer = timer or Timer()
@@ -213,6 +222,9 @@ class StepSystem:
                 self._mark_blocks(mask, self._anchor_node(box.anchor), box.offsets)
         if self.corners is not None:
             self._mark_blocks(mask, self._anchor_node(self.corner_anchor), stencil_offsets((1, 1, 1)))
+        if self.ghost_faces is not None:
+            for anchor, offsets, _ in self.ghost_faces.groups:
+                self._mark_blocks(mask, anchor, offsets)
         ghost_keys = None
         if self.ghost is not None:
             grow, gcol, _ = self.ghost
@@ -253,25 +265,64 @@ class StepSystem:
             self.indices = cols[order].astype(np.int32)
             self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.num_blocks))]
                                          ).astype(np.int32)
+        self._to_scalar_csr(n_nodes)
         self._ghost_data = None
+        if self.ghost_faces is not None:
+            self._ghost_data = np.zeros(self.nnzb * 9)
+            for anchor, offsets, K in self.ghost_faces.groups:
+                lin, codes = self._stencil_tables(offsets)
+                compiled.add_scalar_blocks(anchor, lin, codes, self.posmap, self.node_stride, self.codes, K,
+                                           self._ghost_data)
         if ghost_keys is not None:
             grow, gcol, val = self.ghost
-            self._ghost_data = np.bincount(self.posmap[ghost_keys].astype(np.int64) * 9 + 3 * (grow % 3) + gcol % 3,
+            self._ghost_data = np.bincount(self.posmap[ghost_keys].astype(np.int64)
+                                           + (grow % 3) * self.node_stride[ghost_keys // CODES] + gcol % 3,
                                            weights=val, minlength=self.nnzb * 9)
             self._ghost_rows = 3 * self.local_block[bg.block_node[grow // 3]] + grow % 3
             self._ghost_cols = 3 * self.local_block[bg.block_node[gcol // 3]] + gcol % 3
 
+    def _to_scalar_csr(self, n_nodes: int) -> None:
+        """The block pattern as PETSc's scalar CSR (AIJ): scalar row 3 a + i holds, for each block
+        column b of block row a, the columns 3 b + (0, 1, 2). Each matrix value is written straight
+        to its AIJ position (no conversion, no copy): :attr:`posmap` is turned from the block
+        position into the AIJ offset of the block's (0, 0) entry, and entry (i, k) of a block in
+        the row of node ``a`` is at posmap + i * node_stride[a] + k."""
+        per_row = np.diff(self.indptr).astype(np.int64)  # blocks per block row
+        start = self.indptr[:-1].astype(np.int64)
+        row_of_block = np.repeat(np.arange(self.num_blocks), per_row)
+        block_base = 9 * start[row_of_block] + 3 * (np.arange(self.nnzb) - start[row_of_block])
+        set_ = self.posmap >= 0
+        self.posmap[set_] = block_base[self.posmap[set_]]
+        self.node_stride = np.zeros(n_nodes, dtype=np.int64)
+        touched = self.local_block >= 0
+        self.node_stride[touched] = 3 * per_row[self.local_block[touched]]
+        self.aij_indptr = np.concatenate([[0], np.cumsum(np.repeat(3 * per_row, 3))]).astype(np.int32)
+        cols = (3 * self.indices.astype(np.int64)[:, None] + np.arange(3)).ravel()  # per block row, 3 per block
+        # scalar row 3a+i repeats the columns of block row a
+        first = np.repeat(3 * start, 3)
+        length = np.repeat(3 * per_row, 3)
+        idx = np.arange(9 * self.nnzb) - np.repeat(self.aij_indptr[:-1].astype(np.int64), length) \
+            + np.repeat(first, length)
+        self.aij_indices = cols[idx].astype(np.int32)
+
     def _slots(self, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-        """(n, s, s, 9) positions in the BAIJ value array of the stencil blocks [u, w, (i, k)]."""
+        """(n, s, s, 9) positions in the AIJ value array of the stencil blocks [u, w, (i, k)]."""
         lin, codes = self._stencil_tables(offsets)
-        pos = self.posmap[((anchor_node[:, None] + lin[None, :]) * self.codes)[:, :, None] + codes[None]]
-        return pos[..., None].astype(np.int64) * 9 + np.arange(9)
+        rows = anchor_node[:, None] + lin[None, :]  # (n, s) row nodes
+        pos = self.posmap[(rows * self.codes)[:, :, None] + codes[None]].astype(np.int64)  # (n, s, s)
+        i, k = np.divmod(np.arange(9), 3)
+        return pos[..., None] + i * self.node_stride[rows][:, :, None, None] + k
 
     def matrix(self, data: np.ndarray):
-        """This rank's local PETSc BAIJ matrix (3x3 blocks) with values ``data`` (nnzb * 9,)."""
-        from mpmx.fem import block_matrix
+        """This rank's local PETSc matrix: AIJ with block size 3 on the values ``data``
+        (nnzb * 9,) in place (PETSc keeps a reference; no copy)."""
+        from petsc4py import PETSc
 
-        return block_matrix(self.indptr, self.indices, data, self.num_blocks)
+        A = PETSc.Mat().createAIJWithArrays((self.num_dofs, self.num_dofs),
+                                            (self.aij_indptr, self.aij_indices, data), bsize=3,
+                                            comm=PETSc.COMM_SELF)
+        A.assemble()
+        return A
 
     # ------------------------------------------------------------------ residual and tangent
     def evaluate(self, du: np.ndarray, tangent: bool = True):
@@ -282,12 +333,17 @@ class StepSystem:
         trial = TrialState(dF=np.empty((n, 3, 3)), F=np.empty((n, 3, 3)), J=np.empty(n),
                            be=np.empty((n, 3, 3)), tau=np.empty((n, 3, 3)), sigma=np.empty((n, 3, 3)),
                            deps_p=np.empty(n))
+        compiled = self.compiled
+        if compiled:
+            trial.Q = np.empty((n, 3, 3))
+            if self.eig_hint is None:
+                self.eig_hint = np.empty((n, 3, 3))
+                self.eig_hint[:] = np.eye(3)
         f_int = np.zeros(self.num_dofs)
         data = np.zeros(self.nnzb * 9) if tangent else None
         if self.fbar is not None:
             with self.timer("material"):
                 self.fbar.start(self, du, tangent)
-        compiled = self.compiled
         for i, g in enumerate(self.basis.groups):
             if compiled:
                 self._gimp_group_compiled(g, du, trial, f_int, data)
@@ -299,11 +355,18 @@ class StepSystem:
             with self.timer("assembly"):
                 self.fbar.assemble(self, data)
         with self.timer("ghost"):
+            if self.ghost_faces is not None:
+                from mpmx.compiled import scalar_blocks_matvec
+
+                m = self.grid.n + 1
+                for anchor, offsets, K in self.ghost_faces.groups:
+                    lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
+                    scalar_blocks_matvec(anchor, lin.astype(np.int64), self.local_block, K, du, f_int)
             if self.ghost is not None:
                 f_int += np.bincount(self._ghost_rows, weights=self.ghost[2] * du[self._ghost_cols],
                                      minlength=self.num_dofs)
-                if tangent:
-                    data += self._ghost_data
+            if tangent and self._ghost_data is not None:
+                data += self._ghost_data
         f_ext = self.f_body.copy()
         contact = None
         with self.timer("contact"):
@@ -318,6 +381,8 @@ class StepSystem:
         if tangent:
             with self.timer("assembly"):
                 K = self.matrix(data)
+        if compiled:
+            self.eig_hint = trial.Q  # the next iterate starts from these eigenvectors
         return f_int - f_ext, f_int, f_ext, K, trial, contact
 
     @property
@@ -345,9 +410,10 @@ class StepSystem:
             bad = hencky_group(du, self.local_block, g.gradS, idx, st.be, st.F, st.v,
                                np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1]),
                                g.anchor_node, lin, codes,
-                               self.posmap, self.codes, data is not None,
+                               self.posmap, self.node_stride, self.codes, data is not None,
                                f_int, data if data is not None else np.zeros(0),
-                               trial.dF, trial.F, trial.J, trial.be, trial.tau, trial.sigma)
+                               trial.dF, trial.F, trial.J, trial.be, trial.tau, trial.sigma,
+                               self.eig_hint, trial.Q)
         if bad >= 0:
             raise FloatingPointError(f"GIMP {int(st.gid[idx][bad])} inverted (det F <= 0 or a "
                                      "non-positive eigenvalue of b_e)")
@@ -421,7 +487,7 @@ class StepSystem:
             lin, codes = self._stencil_tables(stencil_offsets((1, 1, 1)))
             compiled.add_corner_blocks(active, self.corners.N, np.ascontiguousarray(contact.stiffness),
                                        self._anchor_node(self.corner_anchor).astype(np.int64),
-                                       lin, codes, self.posmap, self.codes, data)
+                                       lin, codes, self.posmap, self.node_stride, self.codes, data)
             return data
         active = active[np.argsort(self.corners.cell[active], kind="stable")]
         offsets = stencil_offsets((1, 1, 1))

@@ -3,7 +3,9 @@
 ``checkpoint_<n>/`` holds ``meta.json`` (increment, pseudo-time, increment size, history, the
 output series written so far, rank count, a fingerprint of the problem) and one
 ``gimps_rank<r>.npy`` per rank (every GIMP array, packed, float64: exact), and
-``friction_<j>.npz`` per frictional rigid body (the corners' tangential forces). The folder is
+``friction_<j>.npz`` per frictional rigid body (the corners' tangential forces), and
+``eig_rank<r>.npy``, the eigenvectors of b_e where the next step's eigen-solves start (they
+change the result only at round-off, but a restart continues bit for bit). The folder is
 written under a temporary name and renamed, so a killed run never leaves half a checkpoint.
 A restart with the same input and the same rank count continues bit for bit.
 """
@@ -40,6 +42,8 @@ def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, 
         tmp.mkdir(parents=True)
     comm.Barrier()
     np.save(tmp / f"gimps_rank{comm.rank}.npy", pack(model.state))
+    if model.eig_hint is not None:  # where the next step's eigen-solves start: bit for bit
+        np.save(tmp / f"eig_rank{comm.rank}.npy", model.eig_hint)
     comm.Barrier()
     if comm.rank == 0:
         for j, h in enumerate(model.friction):
@@ -85,7 +89,10 @@ def read_checkpoint(path: Path, model) -> dict:
         raise InputError(f"--restart: {path} was written for a different problem (the input "
                          "changed outside \"Output Data\")")
     state = unpack(np.load(path / f"gimps_rank{comm.rank}.npy"))
-    model.state = take(state, np.argsort(state.gid, kind="stable"))
+    order = np.argsort(state.gid, kind="stable")
+    model.state = take(state, order)
+    hint = path / f"eig_rank{comm.rank}.npy"
+    model.eig_hint = np.load(hint)[order] if hint.exists() else None
     meta["history"] = [IncrementRecord(h["increment"], h["time"], h["dt"], h["errors"], h["cuts"],
                                        np.array(h["contact_force"]), np.array(h["body_forces"]),
                                        np.array(h["translation"])) for h in meta["history"]]

@@ -32,10 +32,27 @@ def _njit(f=None, fastmath=False):
 def eigh3(A, w, Q):
     """Eigenvalues ``w`` (3,) and eigenvectors (columns of ``Q`` (3, 3)) of the symmetric
     ``A`` (3, 3), by cyclic Jacobi rotations (to round-off)."""
-    a = A.copy()
     for i in range(3):
         for j in range(3):
             Q[i, j] = 1.0 if i == j else 0.0
+    eigh3_from(A, w, Q)
+
+
+@_njit
+def eigh3_from(A, w, Q):
+    """:func:`eigh3` started from the orthonormal basis in ``Q`` (3, 3) (overwritten by the
+    eigenvectors): Jacobi rotations of Q^T A Q. From the eigenvectors of a nearby matrix (the
+    last Newton iterate's b_e) it converges in a sweep or two instead of four or five; the
+    result does not depend on the start beyond round-off."""
+    a = np.empty((3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            acc = 0.0
+            for k in range(3):
+                for l in range(3):
+                    acc += Q[k, i] * A[k, l] * Q[l, j]
+            a[i, j] = acc
+            a[j, i] = acc
     for sweep in range(50):
         off = a[0, 1] ** 2 + a[0, 2] ** 2 + a[1, 2] ** 2
         scale = a[0, 0] ** 2 + a[1, 1] ** 2 + a[2, 2] ** 2
@@ -103,15 +120,16 @@ def _axpy3_8(dst, u, i, k, b, src, g0, g1, g2):
 
 
 @_njit(fastmath=True)
-def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, ncodes,
-                 tangent, f_int, data, dF_out, F_out, J_out, be_out, tau_out, sigma_out):
+def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, stride, ncodes,
+                 tangent, f_int, data, dF_out, F_out, J_out, be_out, tau_out, sigma_out, Q_hint, Q_out):
     """One stencil group of Hencky GIMPs (sorted by anchor); see the module docstring.
 
     Inputs per GIMP p of the group (m of them, state index ``idx[p]``): ``gradS`` (m, s, 3),
     ``anchor`` (m,) structured node of the stencil's first node (stencil node k is
     anchor + lin[k], its dofs 3 local_block[anchor + lin[k]] + (0, 1, 2)); by state index:
     ``be_n``, ``F_n`` (N, 3, 3), ``v_n`` (N,) start-of-step volume, ``lam``, ``mu`` (N,) Lame
-    constants. The trial state is written by state index too. The stencil's node shifts ``lin``
+    constants; ``Q_hint`` (N, 3, 3) a start for the eigenvectors of b_e (the last iterate's,
+    written to ``Q_out``). The trial state is written by state index too. The stencil's node shifts ``lin``
     (s,) and pattern codes ``codes`` (s, s); ``posmap`` and ``ncodes`` of the step's pattern.
     Adds to ``f_int`` and (``tangent``) ``data``; writes the trial state. Returns the index of
     the first inverted GIMP or -1.
@@ -184,9 +202,15 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
                 x = 0.5 * (be[i, j] + be[j, i])
                 be[i, j] = x
                 be[j, i] = x
-        eigh3(be, w, Q)
+        for i in range(3):
+            for j in range(3):
+                Q[i, j] = Q_hint[q, i, j]
+        eigh3_from(be, w, Q)
         if w[0] <= 0.0 or w[1] <= 0.0 or w[2] <= 0.0:
             return p
+        for i in range(3):
+            for j in range(3):
+                Q_out[q, i, j] = Q[i, j]
         tr = 0.5 * (np.log(w[0]) + np.log(w[1]) + np.log(w[2]))
         for c in range(3):
             tau_p[c] = lam[q] * tr + 2.0 * mu[q] * 0.5 * np.log(w[c])
@@ -267,7 +291,7 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
         # element matrix Ke[u, t, i, k] = sum_j gx_uj T[i, j, k, t], summed per stencil
         if anchor[p] != current:
             if current >= 0:
-                _flush(buf, current, lin, codes, posmap, ncodes, data)
+                _flush(buf, current, lin, codes, posmap, stride, ncodes, data)
             current = anchor[p]
         for i in range(3):
             for j in range(3):
@@ -281,23 +305,26 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
                     for b in range(nb):
                         _axpy3_8(buf, u, i, k, b, T, g0, g1, g2)
     if tangent and current >= 0:
-        _flush(buf, current, lin, codes, posmap, ncodes, data)
+        _flush(buf, current, lin, codes, posmap, stride, ncodes, data)
     return -1
 
 
 @_njit
-def _flush(buf, anchor, lin, codes, posmap, ncodes, data):
+def _flush(buf, anchor, lin, codes, posmap, stride, ncodes, data):
     """Add the summed element matrix ``buf`` (s, 3, 3, nb, 8) [u, i, k, t] of the stencil at
-    ``anchor`` to the BAIJ values ``data`` and clear it."""
+    ``anchor`` to the matrix values ``data`` and clear it (block (u, t) entry (i, k) at
+    posmap + i * stride[row node] + k: PETSc's AIJ layout)."""
     s = buf.shape[0]
     for u in range(s):
-        row = (anchor + lin[u]) * ncodes
+        node = anchor + lin[u]
+        row = node * ncodes
+        rs = stride[node]
         for t in range(s):
-            base = np.int64(posmap[row + codes[u, t]]) * 9
+            base = np.int64(posmap[row + codes[u, t]])
             tb, tl = t // 8, t % 8
             for i in range(3):
                 for k in range(3):
-                    data[base + 3 * i + k] += buf[u, i, k, tb, tl]
+                    data[base + rs * i + k] += buf[u, i, k, tb, tl]
                     buf[u, i, k, tb, tl] = 0.0
 
 
@@ -397,19 +424,21 @@ def corners_near_box(x, l, signs, lo, hi, out):
 
 
 @_njit
-def add_corner_blocks(sel, N, K, anchor, lin, codes, posmap, ncodes, data):
+def add_corner_blocks(sel, N, K, anchor, lin, codes, posmap, stride, ncodes, data):
     """data += N_a N_b K_c [a, b, (i, k)] for the contact corners ``sel``: ``N`` (nc, 8) their Q1
     basis, ``K`` (nc, 3, 3) their stiffness, ``anchor`` (nc,) the first node of their cell."""
     for r in range(sel.shape[0]):
         c = sel[r]
         for a in range(8):
-            row = (anchor[c] + lin[a]) * ncodes
+            node = anchor[c] + lin[a]
+            row = node * ncodes
+            rs = stride[node]
             for b in range(8):
-                base = np.int64(posmap[row + codes[a, b]]) * 9
+                base = np.int64(posmap[row + codes[a, b]])
                 w = N[c, a] * N[c, b]
                 for i in range(3):
                     for k in range(3):
-                        data[base + 3 * i + k] += w * K[c, i, k]
+                        data[base + rs * i + k] += w * K[c, i, k]
 
 
 @_njit
@@ -595,3 +624,38 @@ def move_points(x, sel, S, anchor, lin, local_block, du):
             w = S[p, k]
             for i in range(3):
                 x[q, i] += w * du[b + i]
+
+
+@_njit
+def add_scalar_blocks(anchor, lin, codes, posmap, stride, ncodes, K, data):
+    """data += K[a, b] I3 on the node pairs (a, b) of the stencils at ``anchor`` (f,) (node
+    shifts ``lin`` (s,), pattern codes ``codes`` (s, s)): the ghost-penalty faces."""
+    s = lin.shape[0]
+    for f in range(anchor.shape[0]):
+        for a in range(s):
+            node = anchor[f] + lin[a]
+            row = node * ncodes
+            rs = stride[node]
+            for b in range(s):
+                k = K[a, b]
+                if k != 0.0:
+                    base = np.int64(posmap[row + codes[a, b]])
+                    data[base] += k
+                    data[base + rs + 1] += k
+                    data[base + 2 * rs + 2] += k
+
+
+@_njit
+def scalar_blocks_matvec(anchor, lin, local_block, K, du, out):
+    """out += (sum over the stencils at ``anchor`` of K (x) I3) du, by local dof."""
+    s = lin.shape[0]
+    for f in range(anchor.shape[0]):
+        for a in range(s):
+            ra = 3 * local_block[anchor[f] + lin[a]]
+            for b in range(s):
+                k = K[a, b]
+                if k != 0.0:
+                    rb = 3 * local_block[anchor[f] + lin[b]]
+                    out[ra] += k * du[rb]
+                    out[ra + 1] += k * du[rb + 1]
+                    out[ra + 2] += k * du[rb + 2]

@@ -55,6 +55,7 @@ class Model:
     traction: tuple | None = None  # (axis, side, coordinate of the body's face, (3,) Pa) or None
     friction: list = field(default_factory=list)  # FrictionHistory (or None) per body
     timer: Timer = field(default_factory=Timer)  # seconds per phase, for the log and bench/
+    eig_hint: np.ndarray | None = None  # (N, 3, 3) eigenvectors of b_e at the last step (speed only)
 
     @property
     def body(self) -> RigidBody | None:
@@ -312,7 +313,7 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
     ghost = None
     with timer("ghost"):
         if model.ghost_value > 0.0:
-            ghost = bg.ghost_entries(active, partial, model.ghost_value)
+            ghost = bg.ghost_stencils(active, partial, model.ghost_value)
     log.ghost(model.ghost_value)
     body_force = None
     if np.any(model.gravity != 0.0):  # dead load m_p g, times the gravity factor
@@ -321,7 +322,8 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
     system = StepSystem(model.state, model.materials, basis, bg, ghost, corners, model.bodies,
                         timer=timer, body_force=body_force,
                         point_forces=traction_forces(model, t_end),
-                        fbar=model.config["Solver"].get("F-bar", "no") == "yes")
+                        fbar=model.config["Solver"].get("F-bar", "no") == "yes",
+                        eig_hint=model.eig_hint)
     log.contact_sparse()
     with timer("bcs"):  # nodes that no GIMP supports are fixed for the step
         grid = model.grid
@@ -464,6 +466,7 @@ def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: Trial
             x[g.gimps] += np.einsum("ps,psi->pi", g.S, du[system.group_dofs[i]])
     st.x = x
     st.F, st.be, st.sigma = trial.F, trial.be, trial.sigma
+    model.eig_hint = trial.Q  # eigenvectors of the committed b_e: the next step starts there
     st.eps_p = st.eps_p + trial.deps_p
     st.v = trial.J * st.v0
     # domain half-widths follow the stretch: l = l0 diag(U), U = sqrt(F^T F)
@@ -507,6 +510,7 @@ def migrate(model: Model) -> None:
     comm.Alltoallv([send, counts * send.shape[1]], [recv, recv_counts * send.shape[1]])
     new = unpack(recv)
     model.state = take(new, np.argsort(new.gid, kind="stable"))
+    model.eig_hint = None  # GIMPs reordered
 
 
 def global_fill(model: Model) -> np.ndarray:

@@ -22,6 +22,14 @@ def test_eigh3_matches_numpy():
         assert np.allclose(np.sort(w), np.linalg.eigvalsh(A), rtol=1e-13, atol=1e-13)
         assert np.allclose(Q @ np.diag(w) @ Q.T, A, atol=1e-13)
         assert np.allclose(Q.T @ Q, np.eye(3), atol=1e-13)
+        # started from another orthonormal basis (a random one, or the eigenvectors of a nearby
+        # matrix: the kernel's warm start), the same eigenpairs
+        for start in (np.linalg.qr(rng.normal(size=(3, 3)))[0], np.linalg.eigh(A + 1e-3 * np.diag([1, 2, 3]))[1]):
+            w2, Q2 = np.empty(3), start.copy()
+            compiled.eigh3_from(A, w2, Q2)
+            assert np.allclose(np.sort(w2), np.linalg.eigvalsh(A), rtol=1e-13, atol=1e-13)
+            assert np.allclose(Q2 @ np.diag(w2) @ Q2.T, A, atol=1e-13)
+            assert np.allclose(Q2.T @ Q2, np.eye(3), atol=1e-13)
 
 
 def test_compiled_kernel_equals_numpy_path(tmp_path, monkeypatch):
@@ -140,3 +148,23 @@ def test_pattern_equals_numpy(tmp_path, monkeypatch):
     slow = (system.indptr, system.indices, system.posmap, system.local_block)
     assert system.nnzb > 1000
     assert all(np.array_equal(a, b) for a, b in zip(fast, slow))
+
+
+def test_whole_step_equals_numpy_paths(tmp_path, monkeypatch):
+    """Every compiled stage of a step (basis, pattern, ghost faces, Hencky kernel, contact) at
+    once against the numpy paths: the same residual and tangent, with cut cells (ghost penalty
+    on), straddling GIMPs and contact."""
+    from test_tangent import straddling_model
+
+    model = straddling_model(tmp_path)
+    fast = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system
+    assert fast.ghost_faces is not None and fast.compiled
+    du = 1e-3 * np.random.default_rng(11).normal(size=fast.num_dofs)
+    r1, _, _, K1, _, _ = fast.evaluate(du)
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    slow = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system
+    assert slow.ghost is not None and not slow.compiled
+    r2, _, _, K2, _, _ = slow.evaluate(du)
+    assert np.linalg.norm(r1 - r2) <= 1e-12 * np.linalg.norm(r2)
+    K1, K2 = to_scipy(K1), to_scipy(K2)
+    assert abs(K1 - K2).max() <= 1e-11 * abs(K2).max()

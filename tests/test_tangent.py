@@ -131,3 +131,18 @@ def test_fbar_tangent_matches_finite_difference(tmp_path):
     f_int = system.evaluate(du, tangent=False)[1]
     plain = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system.evaluate(du, tangent=False)[1]
     assert np.linalg.norm((plain - f_int)[free]) > 1e-3 * np.linalg.norm(f_int[free])
+
+
+def test_ghost_entries_from_reference_faces_equal_dolfinx_assembly(tmp_path):
+    """K_G summed from the three reference face matrices is dolfinx's assembly of the form on
+    the faces themselves (several cut cells, faces of all three normals)."""
+    model = straddling_model(tmp_path)
+    bg, grid = model.background, model.grid
+    active = np.ones(grid.num_cells, dtype=bool)
+    partial = np.zeros(grid.num_cells, dtype=bool)
+    partial[grid.cell_id(np.array([[1, 1, 2], [0, 2, 1], [2, 0, 0]]))] = True
+    n = bg.num_dofs
+    fast = sp.csr_matrix((lambda r, c, v: (v, (r, c)))(*bg.ghost_entries(active, partial, 3e5)), shape=(n, n))
+    ref = sp.csr_matrix((lambda r, c, v: (v, (r, c)))(*bg.ghost_entries_dolfinx(active, partial, 3e5)), shape=(n, n))
+    assert abs(ref).max() > 0 and len(bg.ghost_faces(active, partial)) > 10
+    assert abs(fast - ref).max() <= 1e-12 * abs(ref).max()

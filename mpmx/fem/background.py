@@ -7,6 +7,7 @@ them to dolfinx's (reordered) numbering.
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 import time
 
 import numpy as np
@@ -82,6 +83,34 @@ def slab_partitioner(comm: MPI.Comm, n: np.ndarray):
     return dolfinx.cpp.mesh.create_cell_partitioner(partition)
 
 
+@dataclass
+class GhostFaces:
+    """The ghost-penalty faces of a step, by face normal: per normal x, y, z the structured id of
+    the first node of the cell below each face (f,) (sorted), the node offsets (12, 3) of the
+    two cells from it and the scalar face matrix (12, 12) [N/m] (acting alike on x, y, z)."""
+
+    groups: list  # [(anchor_node (f,), offsets (12, 3), K (12, 12))] for the normals x, y, z
+
+    def coo(self, bg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Global rows, columns and values of K_G (repeated entries to be summed)."""
+        rows, cols, vals = [], [], []
+        m = bg.grid.n + 1
+        for anchor, offsets, K in self.groups:
+            if anchor.size == 0:
+                continue
+            shift = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
+            blocks = bg.node_block[anchor[:, None] + shift[None, :]]  # (f, 12)
+            a, b = np.nonzero(K)
+            r = bg.bs * blocks[:, a][:, :, None] + np.arange(bg.bs)  # (f, nnz, 3)
+            c = bg.bs * blocks[:, b][:, :, None] + np.arange(bg.bs)
+            rows.append(r.ravel()); cols.append(c.ravel())
+            vals.append(np.broadcast_to(K[a, b][None, :, None], r.shape).ravel())
+        if not rows:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0)
+        return (np.concatenate(rows).astype(np.int64), np.concatenate(cols).astype(np.int64),
+                np.concatenate(vals))
+
+
 class Background:
     """dolfinx box mesh of hexahedra matching ``grid``, its vector Q1 space and dof tables.
 
@@ -146,6 +175,9 @@ class Background:
         self.interior_facets = np.flatnonzero(counts == 2).astype(np.int32)
         pairs = f2c.array[f2c.offsets[self.interior_facets][:, None] + np.arange(2)]
         self.facet_cells = cell_struct[pairs]  # (n_interior, 2) structured cell ids
+        self._facet_lower = self.facet_cells.min(axis=1)  # the cell below / behind the face
+        diff = np.abs(grid.cell_ijk(self.facet_cells[:, 0]) - grid.cell_ijk(self.facet_cells[:, 1]))
+        self._facet_axis = np.argmax(diff, axis=1)  # the face normal
         self._ghost_value = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
         self._h = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(grid.h))
         self.setup_time = time.perf_counter() - t0
@@ -184,11 +216,66 @@ class Background:
         on = active[c0] & active[c1] & (partial[c0] | partial[c1])
         return self.interior_facets[on]
 
+    def ghost_stencils(self, active: np.ndarray, partial: np.ndarray, ghost_value: float):
+        """The ghost penalty K_G [N/m] on this rank's owned faces between two ``active`` cells of
+        which one is ``partial`` ((num_cells,) bool), as a :class:`GhostFaces`, or None when no
+        face needs it anywhere (collective).
+
+        Every face of the uniform grid has the geometry of one of three reference faces (normal
+        x, y or z), and the form is linear in the ghost value and acts on each displacement
+        component alike: K_G is the sum over the faces of ghost_value times a reference 12-node
+        scalar matrix (:meth:`ghost_face_matrices`, assembled once by dolfinx from the UFL form)
+        times the 3x3 identity. (:meth:`ghost_entries_dolfinx` assembles the form on the faces
+        themselves; the two agree to round-off, tested.)"""
+        faces = self.ghost_faces(active, partial)
+        if self.comm.allreduce(faces.size) == 0:
+            return None
+        on = np.isin(self.interior_facets, faces)
+        lower, axis = self._facet_lower[on], self._facet_axis[on]
+        g = self.grid
+        groups = []
+        for d, (offsets, K) in enumerate(self.ghost_face_matrices()):
+            cells = np.sort(lower[axis == d])
+            groups.append((np.asarray(g.node_id(g.cell_ijk(cells)), dtype=np.int64), offsets, ghost_value * K))
+        return GhostFaces(groups=groups)
+
     def ghost_entries(self, active: np.ndarray, partial: np.ndarray, ghost_value: float):
-        """Nonzero entries of the ghost penalty K_G [N/m] on this rank's owned faces, for
-        structured-cell indicators ``active`` and ``partial`` (num_cells,) bool: global rows,
-        global columns and values (COO), or None when no face needs it anywhere (collective).
-        The form is built on this step's faces only (JIT-cached after the first)."""
+        """:meth:`ghost_stencils` as COO entries: global rows, global columns and values (repeated
+        entries to be summed), or None."""
+        ghost = self.ghost_stencils(active, partial, ghost_value)
+        return None if ghost is None else ghost.coo(self)
+
+    def ghost_face_matrices(self) -> list:
+        """Per face normal x, y, z: node offsets (12, 3) of the two cells sharing the face from
+        the lower cell's first node, and the scalar ghost-penalty matrix (12, 12) of that face
+        for a unit ghost value: the UFL form assembled by dolfinx on a two-cell mesh of this
+        grid's cell size (on this process alone; once)."""
+        if getattr(self, "_ghost_faces_ref", None) is None:
+            h = self.grid.h
+            ref = []
+            for d in range(3):
+                n = [1, 1, 1]
+                n[d] = 2
+                msh = dolfinx.mesh.create_box(MPI.COMM_SELF, [np.zeros(3), h * np.array(n, dtype=float)], n,
+                                              dolfinx.mesh.CellType.hexahedron)
+                V = dolfinx.fem.VectorFunctionSpace(msh, ("Lagrange", 1))
+                value = dolfinx.fem.Constant(msh, PETSc.ScalarType(1.0))
+                hc = dolfinx.fem.Constant(msh, PETSc.ScalarType(h))
+                form = dolfinx.fem.form(ghost_penalty_form(V, value, hc, ufl.Measure("dS", domain=msh)))
+                A = dolfinx.fem.petsc.assemble_matrix(form)
+                A.assemble()
+                indptr, indices, data = A.getValuesCSR()
+                K = sp.csr_matrix((data, indices, indptr), shape=A.getSize()).toarray()[0::3, 0::3]  # component 0
+                A.destroy()
+                X = V.tabulate_dof_coordinates()  # (12, 3) node coordinates by block
+                offsets = np.rint(X / h).astype(np.int64)
+                ref.append((offsets, K))
+            self._ghost_faces_ref = ref
+        return self._ghost_faces_ref
+
+    def ghost_entries_dolfinx(self, active: np.ndarray, partial: np.ndarray, ghost_value: float):
+        """:meth:`ghost_entries` by dolfinx assembling the form on this step's faces (owned rows,
+        global columns; the reference for the tests)."""
         faces = self.ghost_faces(active, partial)
         if self.comm.allreduce(faces.size) == 0:
             return None
