@@ -219,29 +219,29 @@ class FemIteration:
 
 
 def measure(path: Path, n: int, solver: str, repeats: int) -> list[tuple[dict, dict, int]]:
-    """For step 1 and step 2 of mpmx: interleaved repetitions of mpmx and FEM (the same machine
-    noise for both); the fastest repetition of each without the solve, plus the solve time of
-    the first repetition. Returns [(mpm, fem, peak bytes)] for the two steps."""
+    """For step 1 and step 2 of mpmx: repetitions interleaved with FEM's (the same machine noise
+    for both); the fastest repetition of each without the solve, plus the solve time of the
+    first. FEM does the same work in both rows: its fastest over all repetitions is used for
+    both. Returns [(mpm, fem, peak bytes)] for the two steps."""
     mpm, fem = MpmIteration(path, solver), FemIteration(n, solver)
-    rows = []
+    mpm_rows, fem_best, fem_solve = [], None, 0.0
     for step in (1, 2):
-        best_mpm = best_fem = None
-        solve_mpm = solve_fem = 0.0
+        best, solve = None, 0.0
         for r in range(repeats):
             m = mpm.time(step, solve=r == 0)
             f = fem.time(solve=r == 0 and step == 1)
             if r == 0:
-                solve_mpm = m["solve"]
-                solve_fem = f["solve"] if step == 1 else rows[0][1]["solve"]
+                solve = m["solve"]
+                fem_solve = f["solve"] if step == 1 else fem_solve
             m_ns, f_ns = m["total"] - m["solve"], f["total"] - f["solve"]
-            if best_mpm is None or m_ns < best_mpm["total"]:
-                best_mpm = dict(m, total=m_ns)
-            if best_fem is None or f_ns < best_fem["total"]:
-                best_fem = dict(f, total=f_ns)
-        best_mpm.update(solve=solve_mpm, total=best_mpm["total"] + solve_mpm)
-        best_fem.update(solve=solve_fem, total=best_fem["total"] + solve_fem)
-        rows.append((best_mpm, best_fem, mpm.peak_bytes(step)))
-    return rows
+            if best is None or m_ns < best["total"]:
+                best = dict(m, total=m_ns)
+            if fem_best is None or f_ns < fem_best["total"]:
+                fem_best = dict(f, total=f_ns)
+        best.update(solve=solve, total=best["total"] + solve)
+        mpm_rows.append((best, mpm.peak_bytes(step)))
+    fem_best.update(solve=fem_solve, total=fem_best["total"] + fem_solve)
+    return [(m, fem_best, mem) for m, mem in mpm_rows]
 
 
 def main(argv=None) -> None:

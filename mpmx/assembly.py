@@ -67,11 +67,9 @@ def code_offset(code: np.ndarray, reach: int = OFFSET_RANGE) -> np.ndarray:
 class TrialState:
     """GIMP quantities at the current Newton iterate (committed on convergence)."""
 
-    dF: np.ndarray  # (N, 3, 3)
     F: np.ndarray  # (N, 3, 3)
     J: np.ndarray  # (N,)
     be: np.ndarray  # (N, 3, 3)
-    tau: np.ndarray  # (N, 3, 3) Kirchhoff stress [Pa]
     sigma: np.ndarray  # (N, 3, 3) Cauchy stress [Pa]
     deps_p: np.ndarray  # (N,) increment of equivalent plastic strain
     Q: np.ndarray | None = None  # (N, 3, 3) eigenvectors of b_e (compiled Hencky path), or None
@@ -284,25 +282,28 @@ class StepSystem:
     def _to_scalar_csr(self, n_nodes: int) -> None:
         """The block pattern as PETSc's scalar CSR (AIJ): scalar row 3 a + i holds, for each block
         column b of block row a, the columns 3 b + (0, 1, 2). Each matrix value is written straight
-        to its AIJ position (no conversion, no copy): :attr:`posmap` is turned from the block
-        position into the AIJ offset of the block's (0, 0) entry, and entry (i, k) of a block in
-        the row of node ``a`` is at posmap + i * node_stride[a] + k."""
+        to its AIJ position (no conversion, no copy): :attr:`posmap` holds the AIJ offset of a
+        block's (0, 0) entry, and entry (i, k) of a block in the row of node ``a`` is at
+        posmap + i * node_stride[a] + k."""
+        from mpmx import compiled
+
         per_row = np.diff(self.indptr).astype(np.int64)  # blocks per block row
+        self.node_stride = np.zeros(n_nodes, dtype=np.int64)
+        touched = self.local_block >= 0
+        self.node_stride[touched] = 3 * per_row[self.local_block[touched]]
+        if compiled.AVAILABLE:  # pattern_csr wrote AIJ offsets already
+            self.aij_indptr, self.aij_indices = compiled.scalar_csr(self.indptr, self.indices)
+            return
         start = self.indptr[:-1].astype(np.int64)
         row_of_block = np.repeat(np.arange(self.num_blocks), per_row)
         block_base = 9 * start[row_of_block] + 3 * (np.arange(self.nnzb) - start[row_of_block])
         set_ = self.posmap >= 0
         self.posmap[set_] = block_base[self.posmap[set_]]
-        self.node_stride = np.zeros(n_nodes, dtype=np.int64)
-        touched = self.local_block >= 0
-        self.node_stride[touched] = 3 * per_row[self.local_block[touched]]
         self.aij_indptr = np.concatenate([[0], np.cumsum(np.repeat(3 * per_row, 3))]).astype(np.int32)
-        cols = (3 * self.indices.astype(np.int64)[:, None] + np.arange(3)).ravel()  # per block row, 3 per block
-        # scalar row 3a+i repeats the columns of block row a
-        first = np.repeat(3 * start, 3)
-        length = np.repeat(3 * per_row, 3)
-        idx = np.arange(9 * self.nnzb) - np.repeat(self.aij_indptr[:-1].astype(np.int64), length) \
-            + np.repeat(first, length)
+        cols = (3 * self.indices.astype(np.int64)[:, None] + np.arange(3)).ravel()  # 3 per block
+        length = np.repeat(3 * per_row, 3)  # scalar row 3a+i repeats the columns of block row a
+        idx = (np.arange(9 * self.nnzb) - np.repeat(self.aij_indptr[:-1].astype(np.int64), length)
+               + np.repeat(np.repeat(3 * start, 3), length))
         self.aij_indices = cols[idx].astype(np.int32)
 
     def _slots(self, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -330,9 +331,8 @@ class StepSystem:
         contact force vectors (local dofs), its local tangent (PETSc matrix, or None), the trial
         GIMP state and the contact state. Purely local: no communication."""
         n = self.state.size
-        trial = TrialState(dF=np.empty((n, 3, 3)), F=np.empty((n, 3, 3)), J=np.empty(n),
-                           be=np.empty((n, 3, 3)), tau=np.empty((n, 3, 3)), sigma=np.empty((n, 3, 3)),
-                           deps_p=np.empty(n))
+        trial = TrialState(F=np.empty((n, 3, 3)), J=np.empty(n), be=np.empty((n, 3, 3)),
+                           sigma=np.empty((n, 3, 3)), deps_p=np.empty(n))
         compiled = self.compiled
         if compiled:
             trial.Q = np.empty((n, 3, 3))
@@ -412,7 +412,7 @@ class StepSystem:
                                g.anchor_node, lin, codes,
                                self.posmap, self.node_stride, self.codes, data is not None,
                                f_int, data if data is not None else np.zeros(0),
-                               trial.dF, trial.F, trial.J, trial.be, trial.tau, trial.sigma,
+                               trial.F, trial.J, trial.be, trial.sigma,
                                self.eig_hint, trial.Q)
         if bad >= 0:
             raise FloatingPointError(f"GIMP {int(st.gid[idx][bad])} inverted (det F <= 0 or a "
@@ -433,8 +433,8 @@ class StepSystem:
             F, J, be, tau, sigma, A, deps_p = material_update(
                 self.state, self.materials, dF, idx, tangent=data is not None,
                 dF_stress=None if fb is None else fb.dF_bar[idx])
-            trial.dF[idx], trial.F[idx], trial.J[idx], trial.deps_p[idx] = dF, F, J, deps_p
-            trial.be[idx], trial.tau[idx], trial.sigma[idx] = be, tau, sigma
+            trial.F[idx], trial.J[idx], trial.deps_p[idx] = F, J, deps_p
+            trial.be[idx], trial.sigma[idx] = be, sigma
         with timer("assembly"):
             det_dF, dF_inv = det_inv3(dF)
             v = self.state.v[idx] * det_dF  # current volumes

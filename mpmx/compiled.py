@@ -91,37 +91,28 @@ def _inline(f):
 
 
 @_inline
-def _comb3_8(dst, i, j, k, b, src, a0, a1, a2):
-    """dst[i, j, k, b, :] = a0 src[0, b, :] + a1 src[1, b, :] + a2 src[2, b, :] (8 lanes)."""
+def _comb3_4(dst, i, j, k, b, src, a0, a1, a2):
+    """dst[i, j, k, b, :] = a0 src[0, b, :] + a1 src[1, b, :] + a2 src[2, b, :] (4 lanes)."""
     dst[i, j, k, b, 0] = a0 * src[0, b, 0] + a1 * src[1, b, 0] + a2 * src[2, b, 0]
     dst[i, j, k, b, 1] = a0 * src[0, b, 1] + a1 * src[1, b, 1] + a2 * src[2, b, 1]
     dst[i, j, k, b, 2] = a0 * src[0, b, 2] + a1 * src[1, b, 2] + a2 * src[2, b, 2]
     dst[i, j, k, b, 3] = a0 * src[0, b, 3] + a1 * src[1, b, 3] + a2 * src[2, b, 3]
-    dst[i, j, k, b, 4] = a0 * src[0, b, 4] + a1 * src[1, b, 4] + a2 * src[2, b, 4]
-    dst[i, j, k, b, 5] = a0 * src[0, b, 5] + a1 * src[1, b, 5] + a2 * src[2, b, 5]
-    dst[i, j, k, b, 6] = a0 * src[0, b, 6] + a1 * src[1, b, 6] + a2 * src[2, b, 6]
-    dst[i, j, k, b, 7] = a0 * src[0, b, 7] + a1 * src[1, b, 7] + a2 * src[2, b, 7]
 
 
 @_inline
-def _axpy3_8(dst, u, i, k, b, src, g0, g1, g2):
+def _axpy3_4(dst, u, i, k, b, src, g0, g1, g2):
     """dst[u, i, k, b, :] += g0 src[i, 0, k, b, :] + g1 src[i, 1, k, b, :] + g2 src[i, 2, k, b, :]
-    (8 lanes; all loads before the stores)."""
+    (4 lanes; all loads before the stores)."""
     x0 = dst[u, i, k, b, 0] + g0 * src[i, 0, k, b, 0] + g1 * src[i, 1, k, b, 0] + g2 * src[i, 2, k, b, 0]
     x1 = dst[u, i, k, b, 1] + g0 * src[i, 0, k, b, 1] + g1 * src[i, 1, k, b, 1] + g2 * src[i, 2, k, b, 1]
     x2 = dst[u, i, k, b, 2] + g0 * src[i, 0, k, b, 2] + g1 * src[i, 1, k, b, 2] + g2 * src[i, 2, k, b, 2]
     x3 = dst[u, i, k, b, 3] + g0 * src[i, 0, k, b, 3] + g1 * src[i, 1, k, b, 3] + g2 * src[i, 2, k, b, 3]
-    x4 = dst[u, i, k, b, 4] + g0 * src[i, 0, k, b, 4] + g1 * src[i, 1, k, b, 4] + g2 * src[i, 2, k, b, 4]
-    x5 = dst[u, i, k, b, 5] + g0 * src[i, 0, k, b, 5] + g1 * src[i, 1, k, b, 5] + g2 * src[i, 2, k, b, 5]
-    x6 = dst[u, i, k, b, 6] + g0 * src[i, 0, k, b, 6] + g1 * src[i, 1, k, b, 6] + g2 * src[i, 2, k, b, 6]
-    x7 = dst[u, i, k, b, 7] + g0 * src[i, 0, k, b, 7] + g1 * src[i, 1, k, b, 7] + g2 * src[i, 2, k, b, 7]
     dst[u, i, k, b, 0] = x0; dst[u, i, k, b, 1] = x1; dst[u, i, k, b, 2] = x2; dst[u, i, k, b, 3] = x3
-    dst[u, i, k, b, 4] = x4; dst[u, i, k, b, 5] = x5; dst[u, i, k, b, 6] = x6; dst[u, i, k, b, 7] = x7
 
 
 @_njit(fastmath=True)
 def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, stride, ncodes,
-                 tangent, f_int, data, dF_out, F_out, J_out, be_out, tau_out, sigma_out, Q_hint, Q_out):
+                 tangent, f_int, data, F_out, J_out, be_out, sigma_out, Q_hint, Q_out):
     """One stencil group of Hencky GIMPs (sorted by anchor); see the module docstring.
 
     Inputs per GIMP p of the group (m of them, state index ``idx[p]``): ``gradS`` (m, s, 3),
@@ -139,14 +130,15 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
     Voigt form from the principal frame of b_e: c = sum_ac (D_ac - 2 tau_a delta_ac) N_a (x) N_c
     + sum_(a<b) G'_ab S_ab (x) S_ab, N_a = n_a n_a^T, S_ab = n_a n_b^T + n_b n_a^T,
     G'_ab = lam_b (tau_a - tau_b) / (lam_a - lam_b) - tau_b. The element matrix
-    Ke[u, t, i, k] = sum_jl gx_uj a_ijkl gx_tl runs over the stencil nodes t in blocks of 8 SIMD
-    lanes (padded with zero gradients).
+    Ke[u, t, i, k] = sum_jl gx_uj a_ijkl gx_tl runs over the stencil nodes t in blocks of 4 SIMD
+    lanes (padded with zero gradients), from the block that holds u on: Ke is symmetric
+    (Ke[u, t, i, k] = Ke[t, u, k, i]), and the flush mirrors the blocks left out.
     """
     m, s = gradS.shape[0], gradS.shape[1]
-    nb = (s + 7) // 8
-    buf = np.zeros((s, 3, 3, nb, 8))  # summed element matrix [u, i, k, t]
-    T = np.zeros((3, 3, 3, nb, 8))  # [i, j, k, t] = sum_l a_ijkl gx_tl
-    gxT = np.zeros((3, nb, 8))  # spatial gradients [j, t], zero in the padding lanes
+    nb = (s + 3) // 4
+    buf = np.zeros((s, 3, 3, nb, 4))  # summed element matrix [u, i, k, t], t >= 4 (u // 4)
+    T = np.zeros((3, 3, 3, nb, 4))  # [i, j, k, t] = sum_l a_ijkl gx_tl
+    gxT = np.zeros((3, nb, 4))  # spatial gradients [j, t], zero in the padding lanes
     dof = np.empty(s, dtype=np.int64)
     dF = np.empty((3, 3)); be = np.empty((3, 3)); tmp = np.empty((3, 3))
     w = np.empty(3); Q = np.empty((3, 3)); inv = np.empty((3, 3))
@@ -177,7 +169,6 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
                 for k in range(3):
                     acc += dF[i, k] * F_n[q, k, j]
                 F_out[q, i, j] = acc
-                dF_out[q, i, j] = dF[i, j]
         J = (F_out[q, 0, 0] * (F_out[q, 1, 1] * F_out[q, 2, 2] - F_out[q, 1, 2] * F_out[q, 2, 1])
              - F_out[q, 0, 1] * (F_out[q, 1, 0] * F_out[q, 2, 2] - F_out[q, 1, 2] * F_out[q, 2, 0])
              + F_out[q, 0, 2] * (F_out[q, 1, 0] * F_out[q, 2, 1] - F_out[q, 1, 1] * F_out[q, 2, 0]))
@@ -219,7 +210,6 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
                 acc = 0.0
                 for c in range(3):
                     acc += Q[i, c] * tau_p[c] * Q[j, c]
-                tau_out[q, i, j] = acc
                 sigma_out[q, i, j] = acc / J
                 be_out[q, i, j] = be[i, j]
         # current volume and spatial gradients grad S . dF^-1
@@ -242,7 +232,7 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
                 for l in range(3):
                     acc += gradS[p, k, l] * inv[l, j]
                 gx[k, j] = acc
-                gxT[j, k // 8, k % 8] = acc
+                gxT[j, k // 4, k % 4] = acc
         # internal force f_(k, i) += sum_j gx_kj v sigma_ij
         for k in range(s):
             for i in range(3):
@@ -297,13 +287,13 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
             for j in range(3):
                 for k in range(3):
                     for b in range(nb):
-                        _comb3_8(T, i, j, k, b, gxT, a[i, j, k, 0], a[i, j, k, 1], a[i, j, k, 2])
+                        _comb3_4(T, i, j, k, b, gxT, a[i, j, k, 0], a[i, j, k, 1], a[i, j, k, 2])
         for u in range(s):
             g0, g1, g2 = gx[u, 0], gx[u, 1], gx[u, 2]
             for i in range(3):
                 for k in range(3):
-                    for b in range(nb):
-                        _axpy3_8(buf, u, i, k, b, T, g0, g1, g2)
+                    for b in range(u // 4, nb):
+                        _axpy3_4(buf, u, i, k, b, T, g0, g1, g2)
     if tangent and current >= 0:
         _flush(buf, current, lin, codes, posmap, stride, ncodes, data)
     return -1
@@ -311,21 +301,34 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
 
 @_njit
 def _flush(buf, anchor, lin, codes, posmap, stride, ncodes, data):
-    """Add the summed element matrix ``buf`` (s, 3, 3, nb, 8) [u, i, k, t] of the stencil at
+    """Add the summed element matrix ``buf`` (s, 3, 3, nb, 4) [u, i, k, t] of the stencil at
     ``anchor`` to the matrix values ``data`` and clear it (block (u, t) entry (i, k) at
-    posmap + i * stride[row node] + k: PETSc's AIJ layout)."""
+    posmap + i * stride[row node] + k: PETSc's AIJ layout). Only t >= 4 (u // 4) is in ``buf``;
+    the other blocks are the mirror Ke[u, t, i, k] = Ke[t, u, k, i]."""
     s = buf.shape[0]
     for u in range(s):
         node = anchor + lin[u]
         row = node * ncodes
         rs = stride[node]
+        first = 4 * (u // 4)
         for t in range(s):
             base = np.int64(posmap[row + codes[u, t]])
-            tb, tl = t // 8, t % 8
-            for i in range(3):
-                for k in range(3):
-                    data[base + rs * i + k] += buf[u, i, k, tb, tl]
-                    buf[u, i, k, tb, tl] = 0.0
+            if t >= first:
+                tb, tl = t // 4, t % 4
+                for i in range(3):
+                    for k in range(3):
+                        data[base + rs * i + k] += buf[u, i, k, tb, tl]
+            else:
+                ub, ul = u // 4, u % 4
+                for i in range(3):
+                    for k in range(3):
+                        data[base + rs * i + k] += buf[t, k, i, ub, ul]
+    for u in range(s):
+        for i in range(3):
+            for k in range(3):
+                for b in range(buf.shape[3]):
+                    for l in range(4):
+                        buf[u, i, k, b, l] = 0.0
 
 
 @_njit
@@ -566,7 +569,8 @@ def pattern_csr(mask, ncodes, shift, local_block, num_blocks, posmap):
     """Block CSR of the node pairs in ``mask`` (num_nodes * ncodes,): node a couples node
     a + shift[code] for each set entry a * ncodes + code. ``local_block`` (num_nodes,) numbers the
     rows and columns. Returns indptr (num_blocks + 1,), indices (nnzb,) int32, columns sorted
-    within each row, and writes the CSR position of each set entry to ``posmap``."""
+    within each row, and writes to ``posmap`` the position of each set entry's (0, 0) value in
+    the scalar (AIJ) CSR of 3x3 blocks: 9 * (first block of its row) + 3 * (its place in the row)."""
     num_nodes = mask.shape[0] // ncodes
     indptr = np.zeros(num_blocks + 1, dtype=np.int32)
     for a in range(num_nodes):
@@ -598,7 +602,7 @@ def pattern_csr(mask, ncodes, shift, local_block, num_blocks, posmap):
         start = indptr[local_block[a]] if k else 0
         for i in range(k):
             indices[start + i] = col[i]
-            posmap[a * ncodes + code[i]] = start + i
+            posmap[a * ncodes + code[i]] = 9 * start + 3 * i
     return indptr, indices
 
 
@@ -659,3 +663,24 @@ def scalar_blocks_matvec(anchor, lin, local_block, K, du, out):
                     out[ra] += k * du[rb]
                     out[ra + 1] += k * du[rb + 1]
                     out[ra + 2] += k * du[rb + 2]
+
+
+@_njit
+def scalar_csr(indptr, indices):
+    """PETSc's scalar CSR (AIJ) of a block CSR with 3x3 blocks: row 3 a + i holds the columns
+    3 b + (0, 1, 2) of every block column b of block row a. Returns indptr, indices (int32)."""
+    nb = indptr.shape[0] - 1
+    out_ptr = np.empty(3 * nb + 1, dtype=np.int32)
+    out_idx = np.empty(9 * indices.shape[0], dtype=np.int32)
+    out_ptr[0] = 0
+    for a in range(nb):
+        s, n = indptr[a], indptr[a + 1] - indptr[a]
+        for i in range(3):
+            base = 9 * s + 3 * n * i
+            out_ptr[3 * a + i + 1] = base + 3 * n
+            for j in range(n):
+                c = 3 * indices[s + j]
+                out_idx[base + 3 * j] = c
+                out_idx[base + 3 * j + 1] = c + 1
+                out_idx[base + 3 * j + 2] = c + 2
+    return out_ptr, out_idx

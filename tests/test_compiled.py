@@ -51,7 +51,7 @@ def test_compiled_kernel_equals_numpy_path(tmp_path, monkeypatch):
     # the kernel builds the upper blocks of each element matrix and mirrors them: Hencky
     # hyperelasticity (with the geometric term) gives a symmetric tangent
     assert abs(K2 - K2.T).max() <= 1e-14 * abs(K2).max()
-    for name in ("F", "J", "be", "tau", "sigma"):
+    for name in ("F", "J", "be", "sigma"):
         a, b = getattr(t1, name), getattr(t2, name)
         assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max()), name
 
@@ -136,16 +136,17 @@ def test_contact_blocks_equal_numpy(tmp_path, monkeypatch):
 
 
 def test_pattern_equals_numpy(tmp_path, monkeypatch):
-    """The compiled matrix pattern (marks, touched nodes, CSR with sorted columns, positions)
-    is the numpy one, entry for entry."""
+    """The compiled matrix pattern (marks, touched nodes, block CSR with sorted columns, its
+    scalar AIJ form, value positions) is the numpy one, entry for entry."""
     from test_tangent import straddling_model
 
     model = straddling_model(tmp_path)
     system = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system
-    fast = [a.copy() for a in (system.indptr, system.indices, system.posmap, system.local_block)]
+    names = ("indptr", "indices", "posmap", "local_block", "aij_indptr", "aij_indices", "node_stride")
+    fast = [getattr(system, n).copy() for n in names]
     monkeypatch.setattr(compiled, "AVAILABLE", False)
     system._build_pattern()
-    slow = (system.indptr, system.indices, system.posmap, system.local_block)
+    slow = [getattr(system, n) for n in names]
     assert system.nnzb > 1000
     assert all(np.array_equal(a, b) for a, b in zip(fast, slow))
 
