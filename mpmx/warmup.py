@@ -1,0 +1,36 @@
+"""Compile mpmx's numba kernels once, ahead of the first real run: ``python -m mpmx.warmup``.
+
+numba compiles each kernel of :mod:`mpmx.compiled` on its first call and caches the machine
+code next to the module (``mpmx/__pycache__``); with an empty cache that takes about 20 s on the
+2-core Debian VM, once. ``make setup`` runs this, so that the demo and a user's first run start
+warm. It runs the tutorial's contact cube for two increments without output in a temporary
+folder (which also fills FFCx's cache with the ghost-penalty form).
+"""
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TUTORIAL = Path(__file__).resolve().parents[1] / "examples" / "contact_cube" / "input_data.json"
+
+
+def main() -> int:
+    import mpmx
+
+    t0 = time.perf_counter()
+    data = json.loads(TUTORIAL.read_text())
+    data["Solver"]["number of increments"] = 2
+    data["Output Data"] = {"vtu data": "no", "vtk data": "no", "text data": "none"}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "input_data.json"
+        path.write_text(json.dumps(data))
+        mpmx.run(path, output_dir=Path(tmp) / "output", quiet=True)
+    print(f"mpmx: numba kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
