@@ -124,7 +124,8 @@ class StepSystem:
                  point_forces=None, fbar: bool = False, eig_hint: np.ndarray | None = None):
         self.state = state
         # eigenvectors of b_e from the last evaluation (or the last step): where the Jacobi
-        # iterations of the compiled kernel start (identity when unknown; speed only)
+        # iterations of the compiled kernel start (identity when unknown; speed only). Each
+        # evaluation overwrites them in place with the new ones (also a failed one, partly).
         self.eig_hint = eig_hint if eig_hint is not None and eig_hint.shape == (state.size, 3, 3) else None
         self.materials = materials
         self.basis = basis
@@ -335,10 +336,11 @@ class StepSystem:
                            sigma=np.empty((n, 3, 3)), deps_p=np.empty(n))
         compiled = self.compiled
         if compiled:
-            trial.Q = np.empty((n, 3, 3))
             if self.eig_hint is None:
                 self.eig_hint = np.empty((n, 3, 3))
                 self.eig_hint[:] = np.eye(3)
+            # the kernel reads each GIMP's start and writes its eigenvectors in its place
+            trial.Q = self.eig_hint
         f_int = np.zeros(self.num_dofs)
         data = np.zeros(self.nnzb * 9) if tangent else None
         if self.fbar is not None:
@@ -381,8 +383,6 @@ class StepSystem:
         if tangent:
             with self.timer("assembly"):
                 K = self.matrix(data)
-        if compiled:
-            self.eig_hint = trial.Q  # the next iterate starts from these eigenvectors
         return f_int - f_ext, f_int, f_ext, K, trial, contact
 
     @property
@@ -413,7 +413,7 @@ class StepSystem:
                                self.posmap, self.node_stride, self.codes, data is not None,
                                f_int, data if data is not None else np.zeros(0),
                                trial.F, trial.J, trial.be, trial.sigma,
-                               self.eig_hint, trial.Q)
+                               trial.Q, trial.Q)
         if bad >= 0:
             raise FloatingPointError(f"GIMP {int(st.gid[idx][bad])} inverted (det F <= 0 or a "
                                      "non-positive eigenvalue of b_e)")

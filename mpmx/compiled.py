@@ -119,8 +119,8 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
     ``anchor`` (m,) structured node of the stencil's first node (stencil node k is
     anchor + lin[k], its dofs 3 local_block[anchor + lin[k]] + (0, 1, 2)); by state index:
     ``be_n``, ``F_n`` (N, 3, 3), ``v_n`` (N,) start-of-step volume, ``lam``, ``mu`` (N,) Lame
-    constants; ``Q_hint`` (N, 3, 3) a start for the eigenvectors of b_e (the last iterate's,
-    written to ``Q_out``). The trial state is written by state index too. The stencil's node shifts ``lin``
+    constants; ``Q_hint`` (N, 3, 3) a start for the eigenvectors of b_e (the last iterate's;
+    the new ones are written to ``Q_out``, which may be ``Q_hint`` itself). The trial state is written by state index too. The stencil's node shifts ``lin``
     (s,) and pattern codes ``codes`` (s, s); ``posmap`` and ``ncodes`` of the step's pattern.
     Adds to ``f_int`` and (``tangent``) ``data``; writes the trial state. Returns the index of
     the first inverted GIMP or -1.
@@ -305,30 +305,32 @@ def _flush(buf, anchor, lin, codes, posmap, stride, ncodes, data):
     ``anchor`` to the matrix values ``data`` and clear it (block (u, t) entry (i, k) at
     posmap + i * stride[row node] + k: PETSc's AIJ layout). Only t >= 4 (u // 4) is in ``buf``;
     the other blocks are the mirror Ke[u, t, i, k] = Ke[t, u, k, i]."""
-    s = buf.shape[0]
+    s, nb = buf.shape[0], buf.shape[3]
     for u in range(s):
         node = anchor + lin[u]
         row = node * ncodes
         rs = stride[node]
         first = 4 * (u // 4)
-        for t in range(s):
+        ub, ul = u // 4, u % 4
+        for t in range(first):  # mirrored: Ke[u, t, i, k] = Ke[t, u, k, i]
             base = np.int64(posmap[row + codes[u, t]])
-            if t >= first:
-                tb, tl = t // 4, t % 4
-                for i in range(3):
-                    for k in range(3):
-                        data[base + rs * i + k] += buf[u, i, k, tb, tl]
-            else:
-                ub, ul = u // 4, u % 4
-                for i in range(3):
-                    for k in range(3):
-                        data[base + rs * i + k] += buf[t, k, i, ub, ul]
-    for u in range(s):
+            for i in range(3):
+                for k in range(3):
+                    data[base + rs * i + k] += buf[t, k, i, ub, ul]
+        for t in range(first, s):
+            base = np.int64(posmap[row + codes[u, t]])
+            tb, tl = t // 4, t % 4
+            for i in range(3):
+                for k in range(3):
+                    data[base + rs * i + k] += buf[u, i, k, tb, tl]
+    for u in range(s):  # clear what the kernel wrote
         for i in range(3):
             for k in range(3):
-                for b in range(buf.shape[3]):
-                    for l in range(4):
-                        buf[u, i, k, b, l] = 0.0
+                for b in range(u // 4, nb):
+                    buf[u, i, k, b, 0] = 0.0
+                    buf[u, i, k, b, 1] = 0.0
+                    buf[u, i, k, b, 2] = 0.0
+                    buf[u, i, k, b, 3] = 0.0
 
 
 @_njit
@@ -481,8 +483,14 @@ def gimp_basis_spans(sel, x, l, v, first, mx, my, mz, origin, h, n, S, gradS, ce
     g1 = np.array([-1.0, 1.0]) / h
     lx = np.empty(mx); ly = np.empty(my); lz = np.empty(mz)
     cx = np.empty(mx); cy = np.empty(my); cz = np.empty(mz)
+    s = sx * sy * (mz + 1)
     for r in range(sel.shape[0]):
         p = sel[r]
+        for k in range(s):  # the rows start empty (the arrays need not be zeroed before)
+            S[r, k] = 0.0
+            gradS[r, k, 0] = 0.0
+            gradS[r, k, 1] = 0.0
+            gradS[r, k, 2] = 0.0
         for d in range(3):
             cnt = mx if d == 0 else (my if d == 1 else mz)
             L = lx if d == 0 else (ly if d == 1 else lz)
@@ -684,3 +692,29 @@ def scalar_csr(indptr, indices):
                 out_idx[base + 3 * j + 1] = c + 1
                 out_idx[base + 3 * j + 2] = c + 2
     return out_ptr, out_idx
+
+
+@_njit
+def corner_cells(keep, x, l, signs, origin, h, n, X, cell, nodes, N):
+    """For the GIMP corners ``keep`` (flat ids 8 p + c): their position ``X`` (k, 3) =
+    x_p + l_p * signs_c, the structured cell holding it ``cell`` (k,) (the rule of
+    :meth:`mpmx.grid.StructuredGrid.locate`), its nodes ``nodes`` (k, 8) and their Q1 basis at
+    the corner ``N`` (k, 8), local tensor order."""
+    m0, m1 = n[0] + 1, n[1] + 1
+    ijk = np.empty(3, dtype=np.int64)
+    xi = np.empty(3)
+    for r in range(keep.shape[0]):
+        p, c = keep[r] // 8, keep[r] % 8
+        for d in range(3):
+            y = x[p, d] + l[p, d] * signs[c, d]
+            X[r, d] = y
+            s = (y - origin[d]) / h
+            i = min(max(np.int64(np.floor(s)), 0), n[d] - 1)
+            ijk[d] = i
+            xi[d] = s - i
+        cell[r] = ijk[0] + n[0] * (ijk[1] + n[1] * ijk[2])
+        for a in range(8):
+            ox, oy, oz = a & 1, (a >> 1) & 1, (a >> 2) & 1
+            nodes[r, a] = (ijk[0] + ox) + m0 * ((ijk[1] + oy) + m1 * (ijk[2] + oz))
+            N[r, a] = ((xi[0] if ox else 1.0 - xi[0]) * (xi[1] if oy else 1.0 - xi[1])
+                       * (xi[2] if oz else 1.0 - xi[2]))

@@ -253,7 +253,7 @@ def locate_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarr
     groups = []
     for (mx, my, mz), sel in _shape_groups(grid, counts, first):
         s = (mx + 1) * (my + 1) * (mz + 1)
-        S, gradS = np.zeros((sel.size, s)), np.zeros((sel.size, s, 3))
+        S, gradS = np.empty((sel.size, s)), np.empty((sel.size, s, 3))  # written whole by the kernel
         bad = compiled.gimp_basis_spans(sel, x, l, v, first, mx, my, mz, origin, float(grid.h), n,
                                         S, gradS, cell_volume, cell_gimps)
         if bad >= 0:

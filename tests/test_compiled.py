@@ -169,3 +169,18 @@ def test_whole_step_equals_numpy_paths(tmp_path, monkeypatch):
     assert np.linalg.norm(r1 - r2) <= 1e-12 * np.linalg.norm(r2)
     K1, K2 = to_scipy(K1), to_scipy(K2)
     assert abs(K1 - K2).max() <= 1e-11 * abs(K2).max()
+
+
+def test_broad_phase_corner_data_equals_numpy(tmp_path, monkeypatch):
+    """The compiled corner positions, cells, nodes and Q1 basis of the broad phase."""
+    from mpmx.simulation import contact_search
+    from test_tangent import straddling_model
+
+    model = straddling_model(tmp_path)
+    fast = contact_search(model, 1.0, 1.0)
+    monkeypatch.setattr(compiled, "AVAILABLE", False)
+    slow = contact_search(model, 1.0, 1.0)
+    assert fast.size == slow.size > 20
+    for name in ("owner", "key", "cell", "nodes"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
+    assert np.allclose(fast.X, slow.X, rtol=0, atol=1e-15) and np.allclose(fast.N, slow.N, rtol=0, atol=1e-14)

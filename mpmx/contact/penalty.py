@@ -78,11 +78,20 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
         parts.append((np.full(keep.size, j), keep))
     body_idx = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
     keep = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
-    X = x[keep // 8] + l[keep // 8] * CORNER_SIGNS[keep % 8]
     owner = keep // 8
     key = 8 * gid[owner].astype(np.int64) + keep % 8
-    ijk, xi = grid.locate(X)
-    N, _ = q1_basis(xi, grid.h)
+    if compiled.AVAILABLE:  # positions, cells, nodes and Q1 basis in one pass
+        k = keep.size
+        X, cell = np.empty((k, 3)), np.empty(k, dtype=np.int64)
+        nodes, N = np.empty((k, 8), dtype=np.int64), np.empty((k, 8))
+        compiled.corner_cells(keep.astype(np.int64), np.ascontiguousarray(x), np.ascontiguousarray(l),
+                              CORNER_SIGNS, np.asarray(grid.origin, dtype=float), float(grid.h),
+                              np.asarray(grid.n, dtype=np.int64), X, cell, nodes, N)
+    else:
+        X = x[keep // 8] + l[keep // 8] * CORNER_SIGNS[keep % 8]
+        ijk, xi = grid.locate(X)
+        N, _ = q1_basis(xi, grid.h)
+        cell, nodes = grid.cell_id(ijk), grid.cell_nodes(ijk)
     pN = np.array([b.normal_penalty for b in bodies])[body_idx]
     pT = np.array([b.tangential_penalty for b in bodies])[body_idx]
     mu = np.array([b.friction for b in bodies])[body_idx]
@@ -93,8 +102,7 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
             sel = np.flatnonzero(body_idx == j)
             if h is not None and sel.size:
                 f_T_old[sel], slipped[sel] = h.lookup(key[sel])
-    return ContactCorners(owner=owner, key=key, body=body_idx, X=X, cell=grid.cell_id(ijk),
-                          nodes=grid.cell_nodes(ijk), N=N, eps_N=pN * stiffness[owner],
+    return ContactCorners(owner=owner, key=key, body=body_idx, X=X, cell=cell, nodes=nodes, N=N, eps_N=pN * stiffness[owner],
                           eps_T=pT * stiffness[owner], mu=mu, f_T_old=f_T_old, slipped=slipped,
                           db=np.asarray(db, dtype=float).reshape(-1, 3)[body_idx])
 
