@@ -13,7 +13,8 @@ coupled by any GIMP, corner or ghost face are at most 2 nodes apart per axis, so
 pattern is a boolean table (num_nodes, 125) over the offsets [-2, 2]^3 ((2R+1)^3 in a step where a
 stretched GIMP spans R > 2 cells along an axis), filled once per step;
 its CSR positions are looked up arithmetically per iteration (no sorting, no stored index per
-matrix entry). The matrix is PETSc BAIJ with 3x3 blocks in dolfinx's node (block) numbering.
+matrix entry). The matrix is PETSc AIJ (block size 3) in dolfinx's node (block) numbering, its values
+written straight into the arrays PETSc uses (see :meth:`StepSystem._to_scalar_csr`).
 """
 from __future__ import annotations
 

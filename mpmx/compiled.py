@@ -1,14 +1,18 @@
-"""Compiled (numba) kernels for the hot loop of a Newton iteration, used when numba is present.
+"""Compiled (numba) kernels for the hot loops of a load step, used when numba is present.
 
 :func:`hencky_group` fuses, GIMP by GIMP, what :meth:`mpmx.assembly.StepSystem._gimp_chunk`
 does with numpy for Hencky elasticity: dF, b_e, its spectral decomposition, the Kirchhoff
 stress, the consistent tangent, the internal force and the element matrix, summed per stencil
-(cell) and added to the BAIJ values. It follows the same formulas (``mpmx/materials/hencky.py``,
-``mpmx/assembly.py``); ``tests/test_compiled.py`` checks that both give the same r and K. Only
-the upper blocks (t >= u) of each element matrix are computed: Hencky hyperelasticity with
-its geometric term has a symmetric tangent (|K - K^T| / |K| = 1e-18, also tested).
+(cell) and added to the matrix values (PETSc's AIJ layout). It follows the same formulas
+(``mpmx/materials/hencky.py``, ``mpmx/assembly.py``); ``tests/test_compiled.py`` checks that
+both give the same r and K. Only the blocks t >= 4 (u // 4) of each element matrix are
+computed: Hencky hyperelasticity with its geometric term has a symmetric tangent
+(|K - K^T| / |K| = 1e-18, also tested). The other kernels serve stage 1 (GIMP basis from the
+domains), the matrix pattern, the ghost faces, contact and the end-of-increment update.
 
-Measured (bench/mpm_vs_fem.py, 32^3 cells, 262,144 GIMPs): material + assembly 1.78 s with numpy.
+Measured (bench/mpm_vs_fem.py, 32^3 cells, 262,144 GIMPs, first step): material + assembly
+1.78 s with numpy, 0.4-0.64 s with this kernel on a shared machine. Numba compiles every kernel
+once (about 20 s; ``python -m mpmx.warmup``) into ``mpmx/__pycache__``.
 """
 from __future__ import annotations
 

@@ -1,7 +1,5 @@
 """The compiled Hencky kernel (mpmx.compiled) gives the numpy path's residual, tangent and trial
 state (same formulas, another order of operations)."""
-import os
-
 import numpy as np
 import pytest
 

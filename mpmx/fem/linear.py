@@ -1,8 +1,9 @@
 """PETSc linear algebra of the Newton system: local blocks -> global matrix and vectors, solvers.
 
-Each rank assembles what its own GIMPs and corners touch into a *local* block-CSR matrix over
-the nodes it touches (its "touched" blocks, sorted by global block). In serial the touched set is
-every node and the local matrix is the global one (PETSc BAIJ, 3x3 blocks). In parallel the
+Each rank assembles what its own GIMPs and corners touch into a *local* matrix over the nodes it
+touches (its "touched" blocks, sorted by global block; PETSc AIJ with block size 3, built on the
+arrays of :class:`mpmx.assembly.StepSystem`). In serial the touched set is every node and the
+local matrix is the global one. In parallel the
 local matrices are the subdomain matrices of a PETSc MATIS, which PETSc converts to a
 distributed AIJ matrix, summing the overlaps and moving off-rank rows itself.
 """
@@ -14,17 +15,6 @@ import numpy as np
 import scipy.sparse as sp
 from mpi4py import MPI
 from petsc4py import PETSc
-
-
-def block_matrix(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, num_blocks: int,
-                 comm: MPI.Comm = MPI.COMM_SELF) -> PETSc.Mat:
-    """Serial PETSc BAIJ matrix with 3x3 blocks from a block-CSR pattern (sorted columns per
-    row) and the values ``data`` (nnzb * 9,) stored row-major within each block."""
-    A = PETSc.Mat().createBAIJ(size=(3 * num_blocks, 3 * num_blocks), bsize=3,
-                               csr=(indptr.astype(PETSc.IntType), indices.astype(PETSc.IntType),
-                                    data), comm=comm)
-    A.assemble()
-    return A
 
 
 def to_scipy(A: PETSc.Mat) -> sp.csr_matrix:
