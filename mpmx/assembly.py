@@ -132,12 +132,7 @@ class StepSystem:
         self.basis = basis
         self.bg = background
         self.grid: StructuredGrid = background.grid
-        from mpmx import compiled as _compiled
-
-        # ghost penalty: GhostFaces (compiled: face stencils) or None; the numpy path takes it
-        # as global COO entries (rows, cols, values)
-        self.ghost_faces = ghost if _compiled.AVAILABLE else None
-        self.ghost = ghost.coo(background) if ghost is not None and not _compiled.AVAILABLE else None
+        self.ghost_faces = ghost  # mpmx.fem.background.GhostFaces (face stencils) or None
         self.corners = corners if corners is not None and corners.size else None
         self.bodies: list[RigidBody] = list(bodies or [])
         self.timer = timer or Timer()
@@ -185,8 +180,7 @@ class StepSystem:
     def _stencil_tables(self, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For a stencil with node ``offsets`` (s, 3): the structured node id shift of each node
         (s,) and the pattern code of each node pair w - u (s, s), both int64."""
-        m = self.grid.n + 1
-        lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
+        lin = self.grid.node_id(offsets)  # linear in the offsets
         codes = offset_code(offsets[None, :, :] - offsets[:, None, :], self.reach)
         return lin.astype(np.int64), codes.astype(np.int64)
 
@@ -225,15 +219,8 @@ class StepSystem:
         if self.ghost_faces is not None:
             for anchor, offsets, _ in self.ghost_faces.groups:
                 self._mark_blocks(mask, anchor, offsets)
-        ghost_keys = None
-        if self.ghost is not None:
-            grow, gcol, _ = self.ghost
-            a, b = bg.block_node[grow // 3], bg.block_node[gcol // 3]
-            ghost_keys = a * CODES + offset_code(grid.node_ijk(b) - grid.node_ijk(a), self.reach)
-            mask[ghost_keys] = True
-        m = grid.n + 1
-        d = code_offset(np.arange(CODES), self.reach)
-        shift = (d[:, 0] + m[0] * (d[:, 1] + m[1] * d[:, 2])).astype(np.int64)  # node id of each code
+        # the structured node id shift of each pattern code
+        shift = grid.node_id(code_offset(np.arange(CODES), self.reach)).astype(np.int64)
         # local numbering: touched nodes sorted by global block
         if compiled.AVAILABLE:
             present = np.zeros(n_nodes, dtype=bool)
@@ -267,19 +254,18 @@ class StepSystem:
                                          ).astype(np.int32)
         self._to_scalar_csr(n_nodes)
         self._ghost_data = None
-        if self.ghost_faces is not None:
+        if self.ghost_faces is not None:  # K_G is fixed during the step: its values once
             self._ghost_data = np.zeros(self.nnzb * 9)
             for anchor, offsets, K in self.ghost_faces.groups:
-                lin, codes = self._stencil_tables(offsets)
-                compiled.add_scalar_blocks(anchor, lin, codes, self.posmap, self.node_stride, self.codes, K,
-                                           self._ghost_data)
-        if ghost_keys is not None:
-            grow, gcol, val = self.ghost
-            self._ghost_data = np.bincount(self.posmap[ghost_keys].astype(np.int64)
-                                           + (grow % 3) * self.node_stride[ghost_keys // CODES] + gcol % 3,
-                                           weights=val, minlength=self.nnzb * 9)
-            self._ghost_rows = 3 * self.local_block[bg.block_node[grow // 3]] + grow % 3
-            self._ghost_cols = 3 * self.local_block[bg.block_node[gcol // 3]] + gcol % 3
+                if compiled.AVAILABLE:
+                    lin, codes = self._stencil_tables(offsets)
+                    compiled.add_scalar_blocks(anchor, lin, codes, self.posmap, self.node_stride,
+                                               self.codes, K, self._ghost_data)
+                elif anchor.size:  # K (x) I3 on each face's blocks
+                    blocks = K[:, :, None] * np.eye(3).ravel()  # (s, s, 9)
+                    slots = self._slots(anchor, offsets)  # (f, s, s, 9)
+                    self._ghost_data += np.bincount(slots.ravel(), minlength=self._ghost_data.size,
+                                                    weights=np.broadcast_to(blocks, slots.shape).ravel())
 
     def _to_scalar_csr(self, n_nodes: int) -> None:
         """The block pattern as PETSc's scalar CSR (AIJ): scalar row 3 a + i holds, for each block
@@ -358,18 +344,19 @@ class StepSystem:
             with self.timer("assembly"):
                 self.fbar.assemble(self, data)
         with self.timer("ghost"):
-            if self.ghost_faces is not None:
-                from mpmx.compiled import scalar_blocks_matvec
+            if self.ghost_faces is not None:  # f_int += K_G du
+                from mpmx import compiled as _compiled
 
-                m = self.grid.n + 1
                 for anchor, offsets, K in self.ghost_faces.groups:
-                    lin = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
-                    scalar_blocks_matvec(anchor, lin.astype(np.int64), self.local_block, K, du, f_int)
-            if self.ghost is not None:
-                f_int += np.bincount(self._ghost_rows, weights=self.ghost[2] * du[self._ghost_cols],
-                                     minlength=self.num_dofs)
-            if tangent and self._ghost_data is not None:
-                data += self._ghost_data
+                    lin = self._stencil_tables(offsets)[0]
+                    if _compiled.AVAILABLE:
+                        _compiled.scalar_blocks_matvec(anchor, lin, self.local_block, K, du, f_int)
+                    elif anchor.size:
+                        dofs = self.local_dofs(anchor[:, None] + lin)  # (f, s, 3)
+                        f_int += np.bincount(dofs.ravel(), minlength=self.num_dofs,
+                                             weights=np.einsum("ab,fbi->fai", K, du[dofs]).ravel())
+                if tangent:
+                    data += self._ghost_data
         f_ext = self.f_body.copy()
         contact = None
         with self.timer("contact"):

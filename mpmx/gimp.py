@@ -161,11 +161,9 @@ class GimpBasis:
 def _group(grid: StructuredGrid, shape, sel: np.ndarray, anchor: np.ndarray, S: np.ndarray,
            gradS: np.ndarray) -> StencilGroup:
     offsets = stencil_offsets(shape)
-    m = grid.n + 1
-    shift = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
     return StencilGroup(shape=tuple(int(s) for s in shape), gimps=sel, anchor=anchor, offsets=offsets,
                         anchor_node=np.asarray(grid.node_id(anchor), dtype=np.int64),
-                        node_shift=shift.astype(np.int64),
+                        node_shift=np.asarray(grid.node_id(offsets), dtype=np.int64),
                         S=S.reshape(sel.size, -1), gradS=gradS.reshape(sel.size, -1, 3))
 
 
@@ -223,6 +221,7 @@ class Located:
     cell_gimps: np.ndarray  # (num_cells,) int, GIMPs with a piece in each cell
     first: np.ndarray  # (N, 3) int, first cell each GIMP touches per axis
     counts: np.ndarray  # (N, 3) int, cells each GIMP touches per axis
+    pairs: np.ndarray | None = None  # (k, 2) (cell, GIMP) pairs of the numpy path, else None
 
 
 def locate_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarray) -> Located:
@@ -235,13 +234,11 @@ def locate_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarr
 
     if not compiled.AVAILABLE:
         pieces = split_gimps(grid, x, l, v)
-        basis = gimp_basis(grid, pieces, v)
-        _, ijk, _, vol = pieces.flat()
-        cells = grid.cell_id(ijk)
-        return Located(basis=basis, clipped=pieces.clipped,
-                       cell_volume=np.bincount(cells, weights=vol, minlength=grid.num_cells),
-                       cell_gimps=np.bincount(cells, minlength=grid.num_cells),
-                       first=pieces.first_cell, counts=pieces.counts)
+        pairs = cell_gimp_pairs(grid, pieces)
+        return Located(basis=gimp_basis(grid, pieces, v), clipped=pieces.clipped,
+                       cell_volume=cell_fill_fraction(grid, pieces) * grid.h**3,
+                       cell_gimps=gimps_per_cell(grid, pairs), first=pieces.first_cell,
+                       counts=pieces.counts, pairs=pairs)
     x, l, v = (np.ascontiguousarray(a, dtype=float) for a in (x, l, v))
     n = np.asarray(grid.n, dtype=np.int64)
     origin = np.asarray(grid.origin, dtype=float)
@@ -268,21 +265,12 @@ def locate_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarr
 def count_isolated(grid: StructuredGrid, located: Located, cell_gimps: np.ndarray) -> int:
     """Number of this rank's GIMPs that share no cell with another GIMP, given the (global)
     GIMP count per cell ``cell_gimps``."""
+    if located.pairs is not None:  # the numpy path
+        return int(isolated_gimps(located.first.shape[0], located.pairs, cell_gimps).sum())
     from mpmx import compiled
 
-    if compiled.AVAILABLE:
-        return int(compiled.count_isolated(located.first, located.counts,
-                                           np.asarray(grid.n, dtype=np.int64), cell_gimps))
-    shared = np.zeros(located.first.shape[0], dtype=bool)
-    top = located.counts.max(axis=0) if located.counts.size else np.zeros(3, dtype=int)
-    for dz in range(int(top[2])):
-        for dy in range(int(top[1])):
-            for dx in range(int(top[0])):
-                d = np.array([dx, dy, dz])
-                inside = np.all(d < located.counts, axis=1)
-                cell = grid.cell_id(np.minimum(located.first + d, grid.n - 1))
-                shared |= inside & (cell_gimps[cell] > 1)
-    return int((~shared).sum())
+    return int(compiled.count_isolated(located.first, located.counts,
+                                       np.asarray(grid.n, dtype=np.int64), cell_gimps))
 
 
 def cell_fill_fraction(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:

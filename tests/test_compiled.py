@@ -162,7 +162,7 @@ def test_whole_step_equals_numpy_paths(tmp_path, monkeypatch):
     r1, _, _, K1, _, _ = fast.evaluate(du)
     monkeypatch.setattr(compiled, "AVAILABLE", False)
     slow = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system
-    assert slow.ghost is not None and not slow.compiled
+    assert slow.ghost_faces is not None and not slow.compiled
     r2, _, _, K2, _, _ = slow.evaluate(du)
     assert np.linalg.norm(r1 - r2) <= 1e-12 * np.linalg.norm(r2)
     K1, K2 = to_scipy(K1), to_scipy(K2)

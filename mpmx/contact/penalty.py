@@ -102,7 +102,8 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
             sel = np.flatnonzero(body_idx == j)
             if h is not None and sel.size:
                 f_T_old[sel], slipped[sel] = h.lookup(key[sel])
-    return ContactCorners(owner=owner, key=key, body=body_idx, X=X, cell=cell, nodes=nodes, N=N, eps_N=pN * stiffness[owner],
+    return ContactCorners(owner=owner, key=key, body=body_idx, X=X, cell=cell, nodes=nodes, N=N,
+                          eps_N=pN * stiffness[owner],
                           eps_T=pT * stiffness[owner], mu=mu, f_T_old=f_T_old, slipped=slipped,
                           db=np.asarray(db, dtype=float).reshape(-1, 3)[body_idx])
 

@@ -94,12 +94,10 @@ class GhostFaces:
     def coo(self, bg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Global rows, columns and values of K_G (repeated entries to be summed)."""
         rows, cols, vals = [], [], []
-        m = bg.grid.n + 1
         for anchor, offsets, K in self.groups:
             if anchor.size == 0:
                 continue
-            shift = offsets[:, 0] + m[0] * (offsets[:, 1] + m[1] * offsets[:, 2])
-            blocks = bg.node_block[anchor[:, None] + shift[None, :]]  # (f, 12)
+            blocks = bg.node_block[anchor[:, None] + bg.grid.node_id(offsets)[None, :]]  # (f, 12)
             a, b = np.nonzero(K)
             r = bg.bs * blocks[:, a][:, :, None] + np.arange(bg.bs)  # (f, nnz, 3)
             c = bg.bs * blocks[:, b][:, :, None] + np.arange(bg.bs)
