@@ -253,19 +253,36 @@ class StepSystem:
             self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.num_blocks))]
                                          ).astype(np.int32)
         self._to_scalar_csr(n_nodes)
-        self._ghost_data = None
-        if self.ghost_faces is not None:  # K_G is fixed during the step: its values once
-            self._ghost_data = np.zeros(self.nnzb * 9)
+        self._ghost_sparse = None
+        self._ghost_compiled = compiled.AVAILABLE
+        if self.ghost_faces is not None and not compiled.AVAILABLE:
+            # numpy path: the K_G entries (fixed during the step) once, as distinct AIJ positions
+            # and values; the compiled path adds them from the face stencils (a few per cent of
+            # the matrix) at each tangent instead of keeping a matrix-sized copy
+            pos, val = [], []
             for anchor, offsets, K in self.ghost_faces.groups:
-                if compiled.AVAILABLE:
-                    lin, codes = self._stencil_tables(offsets)
-                    compiled.add_scalar_blocks(anchor, lin, codes, self.posmap, self.node_stride,
-                                               self.codes, K, self._ghost_data)
-                elif anchor.size:  # K (x) I3 on each face's blocks
-                    blocks = K[:, :, None] * np.eye(3).ravel()  # (s, s, 9)
+                if anchor.size:  # K (x) I3 on each face's blocks
                     slots = self._slots(anchor, offsets)  # (f, s, s, 9)
-                    self._ghost_data += np.bincount(slots.ravel(), minlength=self._ghost_data.size,
-                                                    weights=np.broadcast_to(blocks, slots.shape).ravel())
+                    blocks = np.broadcast_to(K[:, :, None] * np.eye(3).ravel(), slots.shape)
+                    keep = blocks != 0.0
+                    pos.append(slots[keep])
+                    val.append(blocks[keep])
+            if pos:
+                upos, inv = np.unique(np.concatenate(pos), return_inverse=True)
+                self._ghost_sparse = (upos, np.bincount(inv, weights=np.concatenate(val)))
+
+    def _add_ghost_tangent(self, data: np.ndarray) -> None:
+        """data += the ghost-penalty matrix K_G (K (x) I3 on the blocks of each face stencil)."""
+        from mpmx import compiled
+
+        if self._ghost_compiled:
+            for anchor, offsets, K in self.ghost_faces.groups:
+                lin, codes = self._stencil_tables(offsets)
+                compiled.add_scalar_blocks(anchor, lin, codes, self.posmap, self.node_stride,
+                                           self.codes, K, data)
+        elif self._ghost_sparse is not None:
+            upos, values = self._ghost_sparse
+            data[upos] += values  # distinct positions
 
     def _to_scalar_csr(self, n_nodes: int) -> None:
         """The block pattern as PETSc's scalar CSR (AIJ): scalar row 3 a + i holds, for each block
@@ -356,7 +373,7 @@ class StepSystem:
                         f_int += np.bincount(dofs.ravel(), minlength=self.num_dofs,
                                              weights=np.einsum("ab,fbi->fai", K, du[dofs]).ravel())
                 if tangent:
-                    data += self._ghost_data
+                    self._add_ghost_tangent(data)
         f_ext = self.f_body.copy()
         contact = None
         with self.timer("contact"):
