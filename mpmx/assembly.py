@@ -65,6 +65,76 @@ def code_offset(code: np.ndarray, reach: int = OFFSET_RANGE) -> np.ndarray:
 
 
 @dataclass
+class KernelRun:
+    """One pass of the compiled Hencky kernel: the GIMPs of ``group`` listed in ``order``, and
+    the guests from ``guest`` that join its stencil runs (see :func:`kernel_runs`)."""
+
+    group: StencilGroup
+    order: np.ndarray  # (k,) int64, run by run: e >= 0 GIMP e of group, e < 0 guest -1 - e
+    guest: StencilGroup  # a group of smaller stencils (its unused arrays when there is none)
+    guest_anchor: np.ndarray  # (m_g,) int64, anchor node of the run each guest joins
+    guest_lo: np.ndarray  # (m_g,) int64, first node of the guest's stencil in the run's
+
+
+def kernel_runs(groups: list[StencilGroup], grid: StructuredGrid) -> list[KernelRun]:
+    """Passes of the compiled kernel over the stencil groups of a step.
+
+    The kernel sums the element matrices of the GIMPs sharing a stencil and scatters the sum once
+    per stencil (the scatter into the matrix dominates a straddling GIMP's cost). A GIMP of shape
+    (mx, my, mz) (cells per axis) lies in the stencil of shape (mx, my, mz + 1) at its own first
+    cell or at the cell below: its nodes are the first or the last (mx+1)(my+1)(mz+1) nodes of
+    that stencil (nodes run x fastest, z slowest). So when a run of that larger shape exists
+    there, the GIMP joins it as a guest, and the run's scatter serves both: in a compressed body
+    the GIMPs of a cell are half inside it and half straddling its top or bottom face, and the
+    cell's 8 GIMPs then pay one scatter instead of two. Guests without such a run, and groups
+    with no larger neighbour, run on their own.
+    """
+    by_shape = {g.shape: g for g in groups}
+    host_of, hosts = {}, set()
+    for shape in sorted(by_shape, key=lambda sh: (sh[2], sh)):
+        host = (shape[0], shape[1], shape[2] + 1)
+        if host in by_shape and shape not in hosts:
+            host_of[shape] = host
+            hosts.add(host)
+    guest_for = {h: by_shape[g] for g, h in host_of.items()}
+    none = np.zeros(0, dtype=np.int64)
+    runs = []
+    for g in groups:
+        if g.shape in host_of:
+            continue  # done with its host (below)
+        guest = guest_for.get(g.shape)
+        if guest is None:
+            runs.append(KernelRun(g, np.arange(g.size, dtype=np.int64), g, none, none))
+            continue
+        starts = np.flatnonzero(np.r_[True, g.anchor_node[1:] != g.anchor_node[:-1]])
+        run_anchor = g.anchor_node[starts]  # ascending (groups are sorted by first cell)
+        layer = (g.shape[0] + 1) * (g.shape[1] + 1)  # nodes per z layer of a stencil
+        below = int(grid.node_id(np.array([0, 0, 1])))
+        ga = guest.anchor_node
+
+        def find(a):
+            i = np.minimum(np.searchsorted(run_anchor, a), run_anchor.size - 1)
+            return i, run_anchor[i] == a
+
+        i0, same = find(ga)  # the run at the guest's own first cell: its first nodes
+        i1, under = find(ga - below)  # the run at the cell below: its last nodes
+        under &= ~same
+        joined = same | under
+        run_of = np.where(same, i0, i1)[joined]
+        host_run = np.repeat(np.arange(run_anchor.size), np.diff(np.r_[starts, g.size]))
+        key = np.concatenate([2 * host_run, 2 * run_of + 1])  # host GIMPs first in each run
+        entries = np.concatenate([np.arange(g.size), -1 - np.flatnonzero(joined)])
+        order = entries[np.argsort(key, kind="stable")].astype(np.int64)
+        guest_anchor = np.where(same, ga, ga - below).astype(np.int64)
+        guest_lo = np.where(same, 0, layer).astype(np.int64)
+        runs.append(KernelRun(g, order, guest, guest_anchor, guest_lo))
+        alone = np.flatnonzero(~joined).astype(np.int64)
+        if alone.size:
+            runs.append(KernelRun(guest, alone, guest, none, none))
+    return runs
+
+
+@dataclass
 class TrialState:
     """GIMP quantities at the current Newton iterate (committed on convergence)."""
 
@@ -350,10 +420,9 @@ class StepSystem:
         if self.fbar is not None:
             with self.timer("material"):
                 self.fbar.start(self, du, tangent)
-        for i, g in enumerate(self.basis.groups):
-            if compiled:
-                self._gimp_group_compiled(g, du, trial, f_int, data)
-                continue
+        if compiled:
+            self._gimps_compiled(du, trial, f_int, data)
+        for i, g in enumerate(self.basis.groups if not compiled else []):
             dofs = self.group_dofs[i]
             for lo in range(0, g.size, CHUNK):
                 self._gimp_chunk(g, dofs, slice(lo, min(lo + CHUNK, g.size)), du, trial, f_int, data)
@@ -402,27 +471,35 @@ class StepSystem:
         return (compiled.AVAILABLE and self.fbar is None and os.environ.get("MPMX_COMPILED", "1") != "0"
                 and all(type(m) is Hencky for m in self.materials))
 
-    def _gimp_group_compiled(self, g: StencilGroup, du: np.ndarray, trial: TrialState,
-                             f_int: np.ndarray, data: np.ndarray | None) -> None:
-        """:meth:`_gimp_chunk` for a whole group of Hencky GIMPs, in one compiled pass."""
+    @cached_property
+    def kernel_runs(self) -> list["KernelRun"]:
+        """The compiled kernel's passes of this step (:func:`kernel_runs`)."""
+        return kernel_runs(self.basis.groups, self.grid)
+
+    def _gimps_compiled(self, du: np.ndarray, trial: TrialState, f_int: np.ndarray,
+                        data: np.ndarray | None) -> None:
+        """:meth:`_gimp_chunk` for all (Hencky) GIMPs, one compiled pass per :class:`KernelRun`."""
         from mpmx.compiled import hencky_group
 
-        idx = g.gimps
         st = self.state
         lame = np.array([m.lame for m in self.materials])[st.material]  # (N, 2)
-        lin, codes = self._stencil_tables(g.offsets)
-        with self.timer("assembly"):
-            bad = hencky_group(du, self.local_block, g.gradS, idx, st.be, st.F, st.v,
-                               np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1]),
-                               g.anchor_node, lin, codes,
-                               self.posmap, self.node_stride, self.codes, data is not None,
-                               f_int, data if data is not None else np.zeros(0),
-                               trial.F, trial.J, trial.be, trial.sigma,
-                               trial.Q, trial.Q)
-        if bad >= 0:
-            raise FloatingPointError(f"GIMP {int(st.gid[idx][bad])} inverted (det F <= 0 or a "
-                                     "non-positive eigenvalue of b_e)")
-        trial.deps_p[idx] = 0.0
+        lam, mu = np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
+        for run in self.kernel_runs:
+            g, guest = run.group, run.guest
+            lin, codes = self._stencil_tables(g.offsets)
+            with self.timer("assembly"):
+                bad = hencky_group(du, self.local_block, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu,
+                                   g.anchor_node, lin, codes,
+                                   self.posmap, self.node_stride, self.codes, data is not None,
+                                   f_int, data if data is not None else np.zeros(0),
+                                   trial.F, trial.J, trial.be, trial.sigma, trial.Q, trial.Q,
+                                   run.order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo)
+            if bad >= 0:
+                e = run.order[bad]
+                gimp = g.gimps[e] if e >= 0 else guest.gimps[-1 - e]
+                raise FloatingPointError(f"GIMP {int(st.gid[gimp])} inverted (det F <= 0 or a "
+                                         "non-positive eigenvalue of b_e)")
+        trial.deps_p[:] = 0.0
 
     def _gimp_chunk(self, g: StencilGroup, dofs: np.ndarray, sl: slice, du: np.ndarray,
                     trial: TrialState, f_int: np.ndarray, data: np.ndarray | None) -> None:

@@ -116,17 +116,27 @@ def _axpy3_4(dst, u, i, k, b, src, g0, g1, g2):
 
 @_njit(fastmath=True)
 def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, stride, ncodes,
-                 tangent, f_int, data, F_out, J_out, be_out, sigma_out, Q_hint, Q_out):
-    """One stencil group of Hencky GIMPs (sorted by anchor); see the module docstring.
+                 tangent, f_int, data, F_out, J_out, be_out, sigma_out, Q_hint, Q_out,
+                 order, guest_gradS, guest_idx, guest_anchor, guest_lo):
+    """One stencil group of Hencky GIMPs (sorted by anchor), with guests; see the module docstring.
 
     Inputs per GIMP p of the group (m of them, state index ``idx[p]``): ``gradS`` (m, s, 3),
     ``anchor`` (m,) structured node of the stencil's first node (stencil node k is
     anchor + lin[k], its dofs 3 local_block[anchor + lin[k]] + (0, 1, 2)); by state index:
     ``be_n``, ``F_n`` (N, 3, 3), ``v_n`` (N,) start-of-step volume, ``lam``, ``mu`` (N,) Lame
     constants; ``Q_hint`` (N, 3, 3) a start for the eigenvectors of b_e (the last iterate's;
-    the new ones are written to ``Q_out``, which may be ``Q_hint`` itself). The trial state is written by state index too. The stencil's node shifts ``lin``
-    (s,) and pattern codes ``codes`` (s, s); ``posmap`` and ``ncodes`` of the step's pattern.
-    Adds to ``f_int`` and (``tangent``) ``data``; writes the trial state. Returns the index of
+    the new ones are written to ``Q_out``, which may be ``Q_hint`` itself). The trial state is
+    written by state index too. The stencil's node shifts ``lin`` (s,) and pattern codes
+    ``codes`` (s, s); ``posmap`` and ``ncodes`` of the step's pattern. Adds to ``f_int`` and
+    (``tangent``) ``data``; writes the trial state.
+
+    ``order`` lists the GIMPs to do, run by run (a run: one stencil anchor): e >= 0 is GIMP e
+    of the group, e < 0 the guest -1 - e. A guest is a GIMP of another group whose stencil is
+    the contiguous node range [guest_lo, guest_lo + s_g) of this group's stencil at
+    ``guest_anchor`` (e.g. a GIMP inside one cell, 8 nodes, in the 12-node stencil of GIMPs
+    straddling that cell's top face): its element matrix is summed into the run's and
+    scattered with it, so the run pays one scatter for both (``guest_gradS`` (m_g, s_g, 3),
+    ``guest_idx``, ``guest_anchor``, ``guest_lo`` (m_g,)). Returns the position in ``order`` of
     the first inverted GIMP or -1.
 
     The tangent a_ijkl = v/J c_ijkl + v sigma_jl delta_ik, with c = A - tau_il delta_jk -
@@ -135,14 +145,14 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
     + sum_(a<b) G'_ab S_ab (x) S_ab, N_a = n_a n_a^T, S_ab = n_a n_b^T + n_b n_a^T,
     G'_ab = lam_b (tau_a - tau_b) / (lam_a - lam_b) - tau_b. The element matrix
     Ke[u, t, i, k] = sum_jl gx_uj a_ijkl gx_tl runs over the stencil nodes t in blocks of 4 SIMD
-    lanes (padded with zero gradients), from the block that holds u on: Ke is symmetric
-    (Ke[u, t, i, k] = Ke[t, u, k, i]), and the flush mirrors the blocks left out.
+    lanes (zero gradients outside the GIMP's nodes), from the block that holds u on: Ke is
+    symmetric (Ke[u, t, i, k] = Ke[t, u, k, i]), and the flush mirrors the blocks left out.
     """
-    m, s = gradS.shape[0], gradS.shape[1]
+    s = gradS.shape[1]
     nb = (s + 3) // 4
     buf = np.zeros((s, 3, 3, nb, 4))  # summed element matrix [u, i, k, t], t >= 4 (u // 4)
     T = np.zeros((3, 3, 3, nb, 4))  # [i, j, k, t] = sum_l a_ijkl gx_tl
-    gxT = np.zeros((3, nb, 4))  # spatial gradients [j, t], zero in the padding lanes
+    gxT = np.zeros((3, nb, 4))  # spatial gradients [j, t], zero outside the GIMP's nodes
     dof = np.empty(s, dtype=np.int64)
     dF = np.empty((3, 3)); be = np.empty((3, 3)); tmp = np.empty((3, 3))
     w = np.empty(3); Q = np.empty((3, 3)); inv = np.empty((3, 3))
@@ -153,19 +163,33 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
     V = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2]])  # Voigt index of (i, j)
     PA = np.array([0, 1, 0]); PB = np.array([1, 2, 2])  # principal pairs a < b
     current = -1
-    for p in range(m):
-        q = idx[p]
-        for k in range(s):
-            dof[k] = 3 * local_block[anchor[p] + lin[k]]
+    for e in range(order.shape[0]):
+        entry = order[e]
+        if entry >= 0:
+            p = entry
+            G = gradS
+            q = idx[p]
+            an = anchor[p]
+            lo = 0
+        else:
+            p = -1 - entry
+            G = guest_gradS
+            q = guest_idx[p]
+            an = guest_anchor[p]
+            lo = guest_lo[p]
+        sp = G.shape[1]
+        b0, b1 = lo // 4, (lo + sp + 3) // 4  # the lane blocks the GIMP's nodes occupy
+        for k in range(sp):
+            dof[k] = 3 * local_block[an + lin[lo + k]]
         # dF = I + sum_s du_s (x) grad S_s
         for i in range(3):
             for j in range(3):
                 dF[i, j] = 1.0 if i == j else 0.0
-        for k in range(s):
+        for k in range(sp):
             for i in range(3):
                 u = du[dof[k] + i]
                 for j in range(3):
-                    dF[i, j] += u * gradS[p, k, j]
+                    dF[i, j] += u * G[p, k, j]
         # F = dF F_n, J = det F
         for i in range(3):
             for j in range(3):
@@ -177,7 +201,7 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
              - F_out[q, 0, 1] * (F_out[q, 1, 0] * F_out[q, 2, 2] - F_out[q, 1, 2] * F_out[q, 2, 0])
              + F_out[q, 0, 2] * (F_out[q, 1, 0] * F_out[q, 2, 1] - F_out[q, 1, 1] * F_out[q, 2, 0]))
         if J <= 0.0:
-            return p
+            return e
         J_out[q] = J
         # b_e = dF b_e,n dF^T (symmetrised)
         for i in range(3):
@@ -202,7 +226,7 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
                 Q[i, j] = Q_hint[q, i, j]
         eigh3_from(be, w, Q)
         if w[0] <= 0.0 or w[1] <= 0.0 or w[2] <= 0.0:
-            return p
+            return e
         for i in range(3):
             for j in range(3):
                 Q_out[q, i, j] = Q[i, j]
@@ -230,15 +254,19 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
         inv[2, 1] = (dF[0, 1] * dF[2, 0] - dF[0, 0] * dF[2, 1]) / det
         inv[2, 2] = (dF[0, 0] * dF[1, 1] - dF[0, 1] * dF[1, 0]) / det
         v = v_n[q] * det
-        for k in range(s):
+        for j in range(3):
+            for b in range(b0, b1):
+                gxT[j, b, 0] = 0.0; gxT[j, b, 1] = 0.0; gxT[j, b, 2] = 0.0; gxT[j, b, 3] = 0.0
+        for k in range(sp):
+            t = lo + k
             for j in range(3):
                 acc = 0.0
                 for l in range(3):
-                    acc += gradS[p, k, l] * inv[l, j]
+                    acc += G[p, k, l] * inv[l, j]
                 gx[k, j] = acc
-                gxT[j, k // 4, k % 4] = acc
+                gxT[j, t // 4, t % 4] = acc
         # internal force f_(k, i) += sum_j gx_kj v sigma_ij
-        for k in range(s):
+        for k in range(sp):
             for i in range(3):
                 acc = 0.0
                 for j in range(3):
@@ -283,21 +311,22 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
                     for l in range(3):
                         a[i, j, k, l] = C[V[i, j], V[k, l]] + (v * sigma_out[q, j, l] if i == k else 0.0)
         # element matrix Ke[u, t, i, k] = sum_j gx_uj T[i, j, k, t], summed per stencil
-        if anchor[p] != current:
+        if an != current:
             if current >= 0:
                 _flush(buf, current, lin, codes, posmap, stride, ncodes, data)
-            current = anchor[p]
+            current = an
         for i in range(3):
             for j in range(3):
                 for k in range(3):
-                    for b in range(nb):
+                    for b in range(b0, b1):
                         _comb3_4(T, i, j, k, b, gxT, a[i, j, k, 0], a[i, j, k, 1], a[i, j, k, 2])
-        for u in range(s):
-            g0, g1, g2 = gx[u, 0], gx[u, 1], gx[u, 2]
+        for k in range(sp):
+            u = lo + k
+            g0, g1, g2 = gx[k, 0], gx[k, 1], gx[k, 2]
             for i in range(3):
-                for k in range(3):
-                    for b in range(u // 4, nb):
-                        _axpy3_4(buf, u, i, k, b, T, g0, g1, g2)
+                for kk in range(3):
+                    for b in range(u // 4, b1):
+                        _axpy3_4(buf, u, i, kk, b, T, g0, g1, g2)
     if tangent and current >= 0:
         _flush(buf, current, lin, codes, posmap, stride, ncodes, data)
     return -1

@@ -182,3 +182,76 @@ def test_broad_phase_corner_data_equals_numpy(tmp_path, monkeypatch):
     for name in ("owner", "key", "cell", "nodes"):
         assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
     assert np.allclose(fast.X, slow.X, rtol=0, atol=1e-15) and np.allclose(fast.N, slow.N, rtol=0, atol=1e-14)
+
+
+def _plain_runs(groups):
+    from mpmx.assembly import KernelRun
+
+    none = np.zeros(0, dtype=np.int64)
+    return [KernelRun(g, np.arange(g.size, dtype=np.int64), g, none, none) for g in groups]
+
+
+def test_kernel_runs_guests_sit_in_their_hosts_stencil(tmp_path):
+    """Every GIMP is done exactly once, and a guest's stencil nodes are the node range
+    [lo, lo + s_g) of the run it joins (both placements, at its own cell and the cell below)."""
+    from mpmx.assembly import kernel_runs
+    from test_tangent import straddling_model
+
+    system = setup_step(straddling_model(tmp_path), 1.0, 1.0, RunLog(quiet=True)).system
+    runs = kernel_runs(system.basis.groups, system.grid)
+    seen = np.concatenate([np.where(r.order >= 0, r.group.gimps[np.maximum(r.order, 0)],
+                                    r.guest.gimps[np.maximum(-1 - r.order, 0)]) for r in runs])
+    assert np.array_equal(np.sort(seen), np.arange(system.state.size))
+    lows = set()
+    for r in runs:
+        guests = -1 - r.order[r.order < 0]
+        if not guests.size:
+            continue
+        g, h = r.guest, r.group
+        assert h.shape == (g.shape[0], g.shape[1], g.shape[2] + 1)
+        s_g = g.offsets.shape[0]
+        for p in guests:
+            lo = r.guest_lo[p]
+            host_nodes = r.guest_anchor[p] + h.node_shift[lo:lo + s_g]
+            assert np.array_equal(host_nodes, g.nodes[p])
+            assert r.guest_anchor[p] in h.anchor_node
+            lows.add(bool(lo))
+        # a run's GIMPs (its own, then its guests) are contiguous in the order
+        anchors = np.where(r.order >= 0, h.anchor_node[np.maximum(r.order, 0)],
+                           r.guest_anchor[np.maximum(-1 - r.order, 0)])
+        assert np.all(np.diff(anchors) >= 0)
+    assert lows == {False, True}
+
+
+def test_guests_give_the_same_r_and_K(tmp_path):
+    """Summing guests into their hosts' runs changes nothing: r and K equal those of every group
+    on its own, also when some guests find no run (half the host runs taken out of reach)."""
+    from dataclasses import replace
+
+    from mpmx.assembly import KernelRun, kernel_runs
+    from test_tangent import straddling_model
+
+    system = setup_step(straddling_model(tmp_path), 1.0, 1.0, RunLog(quiet=True)).system
+    assert system.compiled
+    du = 1e-3 * np.random.default_rng(5).normal(size=system.num_dofs)
+    results = []
+    groups = system.basis.groups
+    host = next(g for g in groups if g.shape == (1, 1, 2))
+    runs_of = np.unique(host.anchor_node)
+    keep = np.isin(host.anchor_node, runs_of[::2])
+
+    def part(g, k):
+        return replace(g, gimps=g.gimps[k], anchor=g.anchor[k], anchor_node=g.anchor_node[k],
+                       S=g.S[k], gradS=g.gradS[k])
+
+    split = [part(host, keep) if g is host else g for g in groups]
+    partial = kernel_runs(split, system.grid) + _plain_runs([part(host, ~keep)])
+    assert any(r.group.shape == (1, 1, 1) and not np.any(r.order < 0) for r in partial)  # left alone
+    for runs in (_plain_runs(groups), kernel_runs(groups, system.grid), partial):
+        system.__dict__["kernel_runs"] = runs
+        r, _, _, K, _, _ = system.evaluate(du)
+        results.append((r, to_scipy(K)))
+    (r0, K0), *others = results
+    for r, K in others:
+        assert np.linalg.norm(r - r0) <= 1e-13 * np.linalg.norm(r0)
+        assert abs(K - K0).max() <= 1e-12 * abs(K0).max()
