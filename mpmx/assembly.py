@@ -107,21 +107,22 @@ def kernel_runs(groups: list[StencilGroup], grid: StructuredGrid) -> list[Kernel
             runs.append(KernelRun(g, np.arange(g.size, dtype=np.int64), g, none, none))
             continue
         starts = np.flatnonzero(np.r_[True, g.anchor_node[1:] != g.anchor_node[:-1]])
-        run_anchor = g.anchor_node[starts]  # ascending (groups are sorted by first cell)
+        run_key = grid.visit_key(g.anchor[starts])  # ascending: groups are sorted by it
         layer = (g.shape[0] + 1) * (g.shape[1] + 1)  # nodes per z layer of a stencil
         below = int(grid.node_id(np.array([0, 0, 1])))
         ga = guest.anchor_node
 
-        def find(a):
-            i = np.minimum(np.searchsorted(run_anchor, a), run_anchor.size - 1)
-            return i, run_anchor[i] == a
+        def find(cells):
+            key = grid.visit_key(cells)
+            i = np.minimum(np.searchsorted(run_key, key), run_key.size - 1)
+            return i, (run_key[i] == key) & (cells[:, 2] >= 0)
 
-        i0, same = find(ga)  # the run at the guest's own first cell: its first nodes
-        i1, under = find(ga - below)  # the run at the cell below: its last nodes
+        i0, same = find(guest.anchor)  # the run at the guest's own first cell: its first nodes
+        i1, under = find(guest.anchor - np.array([0, 0, 1]))  # at the cell below: its last nodes
         under &= ~same
         joined = same | under
         run_of = np.where(same, i0, i1)[joined]
-        host_run = np.repeat(np.arange(run_anchor.size), np.diff(np.r_[starts, g.size]))
+        host_run = np.repeat(np.arange(starts.size), np.diff(np.r_[starts, g.size]))
         key = np.concatenate([2 * host_run, 2 * run_of + 1])  # host GIMPs first in each run
         entries = np.concatenate([np.arange(g.size), -1 - np.flatnonzero(joined)])
         order = entries[np.argsort(key, kind="stable")].astype(np.int64)

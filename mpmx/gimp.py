@@ -168,9 +168,10 @@ def _group(grid: StructuredGrid, shape, sel: np.ndarray, anchor: np.ndarray, S: 
 
 
 def _shape_groups(grid: StructuredGrid, counts: np.ndarray, first: np.ndarray):
-    """Yield (mx, my, mz) and the GIMPs with that many cells per axis, sorted by first cell (so
-    that GIMPs sharing a stencil are contiguous: the assembly sums their element matrices before
-    scattering them). The sort is stable: GIMPs keep their order from step to step, which makes
+    """Yield (mx, my, mz) and the GIMPs with that many cells per axis, sorted by first cell in the
+    assembly's visiting order (:meth:`StructuredGrid.visit_key`), so that GIMPs sharing a stencil
+    are contiguous: the assembly sums their element matrices before scattering them. The sort is
+    stable: GIMPs keep their order from step to step, which makes
     it cheap."""
     c = counts.astype(np.int64)
     base = int(c.max()) + 1 if c.size else 1
@@ -178,7 +179,7 @@ def _shape_groups(grid: StructuredGrid, counts: np.ndarray, first: np.ndarray):
     values = np.flatnonzero(np.bincount(code)) if c.size else []
     for value in values:
         sel = np.flatnonzero(code == value) if len(values) > 1 else np.arange(code.size)
-        sel = sel[np.argsort(grid.cell_id(first[sel]), kind="stable")]
+        sel = sel[np.argsort(grid.visit_key(first[sel]), kind="stable")]
         yield (int(value % base), int(value // base % base), int(value // base**2)), sel
 
 

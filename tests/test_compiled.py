@@ -219,7 +219,7 @@ def test_kernel_runs_guests_sit_in_their_hosts_stencil(tmp_path):
         # a run's GIMPs (its own, then its guests) are contiguous in the order
         anchors = np.where(r.order >= 0, h.anchor_node[np.maximum(r.order, 0)],
                            r.guest_anchor[np.maximum(-1 - r.order, 0)])
-        assert np.all(np.diff(anchors) >= 0)
+        assert 1 + np.count_nonzero(np.diff(anchors)) == np.unique(anchors).size
     assert lows == {False, True}
 
 
