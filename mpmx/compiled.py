@@ -48,7 +48,14 @@ def eigh3_from(A, w, Q):
     eigenvectors): Jacobi rotations of Q^T A Q. From the eigenvectors of a nearby matrix (the
     last Newton iterate's b_e) it converges in a sweep or two instead of four or five; the
     result does not depend on the start beyond round-off."""
-    a = np.empty((3, 3))
+    _eigh3_from(A, w, Q, np.empty((3, 3)))
+
+
+@_njit
+def _eigh3_from(A, w, Q, a):
+    """:func:`eigh3_from` with the scratch (3, 3) ``a`` given: the kernels pass theirs, so that
+    a call allocates nothing (an allocation per GIMP cost 40-70 ns of its 110-130 ns; inlining
+    the function instead would double the kernel's compile time)."""
     for i in range(3):
         for j in range(i, 3):
             acc = 0.0
@@ -162,6 +169,7 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
     VI = np.array([0, 1, 2, 0, 1, 0]); VJ = np.array([0, 1, 2, 1, 2, 2])  # Voigt pairs
     V = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2]])  # Voigt index of (i, j)
     PA = np.array([0, 1, 0]); PB = np.array([1, 2, 2])  # principal pairs a < b
+    scratch = np.empty((3, 3))
     current = -1
     for e in range(order.shape[0]):
         entry = order[e]
@@ -224,7 +232,7 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
         for i in range(3):
             for j in range(3):
                 Q[i, j] = Q_hint[q, i, j]
-        eigh3_from(be, w, Q)
+        _eigh3_from(be, w, Q, scratch)
         if w[0] <= 0.0 or w[1] <= 0.0 or w[2] <= 0.0:
             return e
         for i in range(3):
