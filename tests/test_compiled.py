@@ -255,3 +255,19 @@ def test_guests_give_the_same_r_and_K(tmp_path):
     for r, K in others:
         assert np.linalg.norm(r - r0) <= 1e-13 * np.linalg.norm(r0)
         assert abs(K - K0).max() <= 1e-12 * abs(K0).max()
+
+
+def test_visit_key_orders_every_cell_once_in_tile_columns():
+    """The assembly's visiting order: a bijection on the cells (also for grids that are not a
+    multiple of the tile), each xy tile column swept bottom to top before the next."""
+    from mpmx.grid import TILE, StructuredGrid
+
+    grid = StructuredGrid(origin=np.zeros(3), h=0.1, n=np.array([10, 13, 5]))
+    ijk = grid.cell_ijk(np.arange(grid.num_cells))
+    key = grid.visit_key(ijk)
+    assert np.unique(key).size == grid.num_cells
+    seq = ijk[np.argsort(key)]
+    tile = (seq[:, 1] // TILE) * 1000 + seq[:, 0] // TILE
+    assert np.all(np.diff(tile) >= 0)  # one tile column after the other
+    same = np.diff(tile) == 0
+    assert np.all(np.diff(seq[:, 2])[same] >= 0)  # bottom to top within a column
