@@ -75,6 +75,13 @@ class KernelRun:
     guest_anchor: np.ndarray  # (m_g,) int64, anchor node of the run each guest joins
     guest_lo: np.ndarray  # (m_g,) int64, first node of the guest's stencil in the run's
 
+    @classmethod
+    def alone(cls, group: StencilGroup, order: np.ndarray | None = None) -> "KernelRun":
+        """The GIMPs ``order`` (default: all) of ``group`` on their own, without guests."""
+        none = np.zeros(0, dtype=np.int64)
+        order = np.arange(group.size, dtype=np.int64) if order is None else order.astype(np.int64)
+        return cls(group, order, group, none, none)
+
 
 def kernel_runs(groups: list[StencilGroup], grid: StructuredGrid) -> list[KernelRun]:
     """Passes of the compiled kernel over the stencil groups of a step.
@@ -97,14 +104,13 @@ def kernel_runs(groups: list[StencilGroup], grid: StructuredGrid) -> list[Kernel
             host_of[shape] = host
             hosts.add(host)
     guest_for = {h: by_shape[g] for g, h in host_of.items()}
-    none = np.zeros(0, dtype=np.int64)
     runs = []
     for g in groups:
         if g.shape in host_of:
             continue  # done with its host (below)
         guest = guest_for.get(g.shape)
         if guest is None:
-            runs.append(KernelRun(g, np.arange(g.size, dtype=np.int64), g, none, none))
+            runs.append(KernelRun.alone(g))
             continue
         starts = np.flatnonzero(np.r_[True, g.anchor_node[1:] != g.anchor_node[:-1]])
         run_key = grid.visit_key(g.anchor[starts])  # ascending: groups are sorted by it
@@ -129,9 +135,8 @@ def kernel_runs(groups: list[StencilGroup], grid: StructuredGrid) -> list[Kernel
         guest_anchor = np.where(same, ga, ga - below).astype(np.int64)
         guest_lo = np.where(same, 0, layer).astype(np.int64)
         runs.append(KernelRun(g, order, guest, guest_anchor, guest_lo))
-        alone = np.flatnonzero(~joined).astype(np.int64)
-        if alone.size:
-            runs.append(KernelRun(guest, alone, guest, none, none))
+        if not joined.all():
+            runs.append(KernelRun.alone(guest, np.flatnonzero(~joined)))
     return runs
 
 
@@ -423,10 +428,10 @@ class StepSystem:
                 self.fbar.start(self, du, tangent)
         if compiled:
             self._gimps_compiled(du, trial, f_int, data)
-        for i, g in enumerate(self.basis.groups if not compiled else []):
-            dofs = self.group_dofs[i]
-            for lo in range(0, g.size, CHUNK):
-                self._gimp_chunk(g, dofs, slice(lo, min(lo + CHUNK, g.size)), du, trial, f_int, data)
+        else:
+            for g, dofs in zip(self.basis.groups, self.group_dofs):
+                for lo in range(0, g.size, CHUNK):
+                    self._gimp_chunk(g, dofs, slice(lo, min(lo + CHUNK, g.size)), du, trial, f_int, data)
         if self.fbar is not None and tangent:
             with self.timer("assembly"):
                 self.fbar.assemble(self, data)
@@ -436,7 +441,7 @@ class StepSystem:
 
                 for anchor, offsets, K in self.ghost_faces.groups:
                     lin = self._stencil_tables(offsets)[0]
-                    if _compiled.AVAILABLE:
+                    if self._ghost_compiled:
                         _compiled.scalar_blocks_matvec(anchor, lin, self.local_block, K, du, f_int)
                     elif anchor.size:
                         dofs = self.local_dofs(anchor[:, None] + lin)  # (f, s, 3)
@@ -477,14 +482,19 @@ class StepSystem:
         """The compiled kernel's passes of this step (:func:`kernel_runs`)."""
         return kernel_runs(self.basis.groups, self.grid)
 
+    @cached_property
+    def _lame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) Lame constants lambda, mu [Pa] of each GIMP's (Hencky) material, for the step."""
+        lame = np.array([m.lame for m in self.materials])[self.state.material]  # (N, 2)
+        return np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
+
     def _gimps_compiled(self, du: np.ndarray, trial: TrialState, f_int: np.ndarray,
                         data: np.ndarray | None) -> None:
         """:meth:`_gimp_chunk` for all (Hencky) GIMPs, one compiled pass per :class:`KernelRun`."""
         from mpmx.compiled import hencky_group
 
         st = self.state
-        lame = np.array([m.lame for m in self.materials])[st.material]  # (N, 2)
-        lam, mu = np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
+        lam, mu = self._lame
         for run in self.kernel_runs:
             g, guest = run.group, run.guest
             lin, codes = self._stencil_tables(g.offsets)

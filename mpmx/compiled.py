@@ -3,7 +3,8 @@
 :func:`hencky_group` fuses, GIMP by GIMP, what :meth:`mpmx.assembly.StepSystem._gimp_chunk`
 does with numpy for Hencky elasticity: dF, b_e, its spectral decomposition, the Kirchhoff
 stress, the consistent tangent, the internal force and the element matrix, summed per stencil
-(cell) and added to the matrix values (PETSc's AIJ layout). It follows the same formulas
+run (the GIMPs sharing a stencil and their guests, :func:`mpmx.assembly.kernel_runs`) and added
+to the matrix values (PETSc's AIJ layout). It follows the same formulas
 (``mpmx/materials/hencky.py``, ``mpmx/assembly.py``); ``tests/test_compiled.py`` checks that
 both give the same r and K. Only the blocks t >= 4 (u // 4) of each element matrix are
 computed: Hencky hyperelasticity with its geometric term has a symmetric tangent
@@ -291,10 +292,10 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
             ca, cb = PA[r], PB[r]
             la, lb = w[ca], w[cb]
             if abs(la - lb) <= 1e-10 * max(abs(la), abs(lb)):  # the limit for equal eigenvalues
-                G = (lam[q] + 2.0 * mu[q]) * 0.5 / la - lam[q] * 0.5 / lb
+                Gab = (lam[q] + 2.0 * mu[q]) * 0.5 / la - lam[q] * 0.5 / lb
             else:
-                G = (tau_p[ca] - tau_p[cb]) / (la - lb)
-            Gs[r] = scale * (G * lb - tau_p[cb])
+                Gab = (tau_p[ca] - tau_p[cb]) / (la - lb)
+            Gs[r] = scale * (Gab * lb - tau_p[cb])
         # Voigt vectors of N_a and S_ab, then C = sum Dt_ac N_a N_c^T + sum G'_r S_r S_r^T
         for I in range(6):
             i, j = VI[I], VJ[I]

@@ -187,8 +187,7 @@ def test_broad_phase_corner_data_equals_numpy(tmp_path, monkeypatch):
 def _plain_runs(groups):
     from mpmx.assembly import KernelRun
 
-    none = np.zeros(0, dtype=np.int64)
-    return [KernelRun(g, np.arange(g.size, dtype=np.int64), g, none, none) for g in groups]
+    return [KernelRun.alone(g) for g in groups]
 
 
 def test_kernel_runs_guests_sit_in_their_hosts_stencil(tmp_path):
@@ -228,7 +227,7 @@ def test_guests_give_the_same_r_and_K(tmp_path):
     on its own, also when some guests find no run (half the host runs taken out of reach)."""
     from dataclasses import replace
 
-    from mpmx.assembly import KernelRun, kernel_runs
+    from mpmx.assembly import kernel_runs
     from test_tangent import straddling_model
 
     system = setup_step(straddling_model(tmp_path), 1.0, 1.0, RunLog(quiet=True)).system
