@@ -26,7 +26,8 @@ from mpmx.points import pack, take, unpack
 #: the rigid bodies' pose, rates and torque in each increment record (optional)
 BODY_RECORD = ("rotation", "centre", "torque", "velocity", "angular_velocity")
 #: a free body's Newmark rates (contact.body_dynamics.BodyMotion), in its order
-BODY_RATES = ("velocity", "acceleration", "angular_velocity", "angular_acceleration")
+BODY_RATES = ("velocity", "acceleration", "angular_velocity", "angular_acceleration",
+              "contact_acceleration")
 FORMAT = 4  # 2: GIMPs carry the accumulated plastic strain; 3: friction forces, forces per body;
 #            4: GIMP velocities and accelerations (dynamic stages)
 

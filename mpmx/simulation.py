@@ -351,7 +351,7 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
         inc = stepper.solve_next(out_dir)
         res = inc.result
         with model.timer("update"):
-            end_step(model, inc.setup.system, res.du_local)  # GIMP velocities and accelerations
+            end_step(model, inc.setup.system, res.du_local, res.contact)  # GIMP velocities, accelerations
             update_points(model, inc.setup.system, res.du_local, res.trial)
             update_friction(model, inc.setup.system.corners, res.contact)
             migrate(model)

@@ -92,7 +92,7 @@ class Stepper:
                 res = newton(setup, self.solver, self.tol, self.max_iter, shown_dt, log,
                              model.timer, line_search, du0)
                 if model.free_steps:  # the free bodies take the pose of the solve
-                    free_body.commit(setup.system, res.du_local)
+                    free_body.commit(setup.system, res.du_local, res.contact)
                 self._notes()
                 self.dt = dt
                 return Increment(t, t_end, dt, cuts, setup, res)

@@ -111,3 +111,27 @@ def residual_fd_error(system, free, du, direction, h, K):
     K = to_scipy(K)
     Kd = K @ direction
     return np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free]), fd, Kd, K
+
+
+def drop_plate_input(folder: Path, drop: tuple, **newmark) -> Path:
+    """The input of a plate of mass m free in z, released at rest 2 mm above an elastic block
+    (0.8 m wide, 0.4 m deep, cells of 0.2 m; gravity on from the start by K0), dynamic for n
+    steps of dt; ``drop`` = (g, dt, n, m); ``newmark``: Solver keys (beta, gamma)."""
+    import trimesh
+
+    g, dt, n, m = drop
+    folder.mkdir(parents=True, exist_ok=True)
+    plate = trimesh.creation.box(extents=(1.0, 1.0, 0.1))
+    plate.apply_translation((0.4, 0.4, 0.45 + 0.002))
+    plate.export(folder / "plate.stl")
+
+    def edit(d):
+        d["Mesh"].update({"domain size z": 0.6, "dx refined": 0.2})
+        d["Initial GIMP distribution"]["Initial GIMP distribution z"] = 0.4
+        d["Material"]["layers"][0]["assigned material properties"]["density"] = 1000.0
+        d["Rigid body"] = {"geometry": "plate.stl", "placement": "as given", "mass": m,
+                           "z dof": "free", "normal penalty factor": 10}
+        d["Solver"] = {"solve type": "dynamic", "gravity z": -g, "dt": dt, "final time": n * dt,
+                       "initial stress": "K0", **newmark}
+        d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    return write_input(folder, edit)

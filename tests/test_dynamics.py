@@ -389,11 +389,14 @@ def test_a_wrapping_system_gets_the_inertia_on_its_inner_one(tmp_path):
     du = np.zeros(n + 6)
     du[:n] = 1e-4 * np.random.default_rng(2).normal(size=n)
     du[setup.fixed] = 0.0
-    assert np.array_equal(wrapped.evaluate(du, tangent=False)[0],
-                          plain.system.evaluate(du[:n], tangent=False)[0])
+    r_w, r_p = wrapped.evaluate(du, tangent=False)[0], plain.system.evaluate(du[:n], tangent=False)[0]
+    print("wrapped vs plain residual:", np.max(np.abs(r_w[:n] - r_p)) / np.max(np.abs(r_p)))
+    assert np.allclose(r_w[:n], r_p, rtol=0.0, atol=1e-13 * np.max(np.abs(r_p)))
     end_step(model, plain.system, du[:n])
     end_step(model2, wrapped, du)
-    assert np.array_equal(model.state.velocity, model2.state.velocity)
+    # (to round-off: each setup evaluated the step's start forces on its own, test doc)
+    assert np.allclose(model.state.velocity, model2.state.velocity, rtol=0.0,
+                       atol=1e-12 * np.max(np.abs(model.state.velocity)))
     assert np.any(model2.state.velocity)
 
 
@@ -409,7 +412,9 @@ def test_tutorial_cube_pushed_slowly_gives_the_static_answer(tmp_path, tutorial_
     res = run(d, tmp_path)
     print(res.summary, tutorial_run.summary)
     assert res.avg_stress_zz == pytest.approx(tutorial_run.avg_stress_zz, rel=1e-4)  # 2e-6
-    assert res.final_height == pytest.approx(tutorial_run.final_height, rel=1e-6)
+    # the dynamic contact force is the step average (contact.penalty.dynamic_normal_force):
+    # the height lags the static one by about half a step's penetration change (3.3e-6)
+    assert res.final_height == pytest.approx(tutorial_run.final_height, rel=1e-5)
     assert res.dynamics["kinetic_energy"][-1] > 0.0  # it is a dynamic run
 
 

@@ -12,7 +12,7 @@
 import numpy as np
 import pytest
 
-from conftest import deformed_model, offset_block, residual_fd_error, write_input
+from conftest import deformed_model, drop_plate_input, offset_block, residual_fd_error, write_input
 from mpmx.config import load_config
 from mpmx.log import RunLog
 from mpmx.simulation import setup_step
@@ -448,55 +448,35 @@ DROP = (10.0, 0.002, 60, 100.0)
 
 
 def drop_plate(tmp_path, **newmark):
-    """Run a 100 kg plate free in z, released at rest 2 mm above an elastic block (0.8 m wide,
-    0.4 m deep, cells of 0.2 m; gravity on from the start by K0), dynamic for 60 steps of 2 ms
-    with the Newmark parameters ``newmark`` (default trapezoidal)."""
-    import trimesh
-
+    """Run :func:`conftest.drop_plate_input` (a 100 kg plate dropped 2 mm onto an elastic
+    block, 60 steps of 2 ms) with the Newmark parameters ``newmark`` (default trapezoidal)."""
     import mpmx
 
-    g, dt, n, m = DROP
-    plate = trimesh.creation.box(extents=(1.0, 1.0, 0.1))
-    plate.apply_translation((0.4, 0.4, 0.45 + 0.002))
-    plate.export(tmp_path / "plate.stl")
-
-    def edit(d):
-        d["Mesh"].update({"domain size z": 0.6, "dx refined": 0.2})
-        d["Initial GIMP distribution"]["Initial GIMP distribution z"] = 0.4
-        d["Material"]["layers"][0]["assigned material properties"]["density"] = 1000.0
-        d["Rigid body"] = {"geometry": "plate.stl", "placement": "as given", "mass": m,
-                           "z dof": "free", "normal penalty factor": 10}
-        d["Solver"] = {"solve type": "dynamic", "gravity z": -g, "dt": dt, "final time": n * dt,
-                       "initial stress": "K0", **newmark}
-        d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
-    return mpmx.run(write_input(tmp_path, edit), quiet=True)
+    return mpmx.run(drop_plate_input(tmp_path, DROP, **newmark), quiet=True)
 
 
 def test_momentum_change_of_a_dropped_body_is_the_contact_impulse(tmp_path):
     """A 100 kg plate released 2 mm above an elastic block (dynamic, 60 steps of 2 ms): it
     falls, hits and is thrown back. Over the run its momentum change equals the impulse of
-    the contact force and its weight, integrated as trapezoidal Newmark does (m a_0 = 0 at the
-    release from rest, then m a_k = F_k + W at every step), to 1e-9."""
+    its weight, integrated as trapezoidal Newmark does (m a_0 = 0 at the release from rest,
+    then m a_k = W), plus that of the contact, dt times the step-average contact force of
+    each step, to 1e-9."""
     g, dt, n, m = DROP
     result = drop_plate(tmp_path)
     F = np.array([-h.body_forces[0][2] for h in result.increments])  # contact force on the body
     v = np.array([h.velocity[0][2] for h in result.increments])
-    ma = np.r_[0.0, F - m * g]  # m a_k, k = 0 .. n
-    impulse = dt * 0.5 * (ma[:-1] + ma[1:]).sum()
+    ma = np.r_[0.0, np.full(n, -m * g)]  # m a_k without the contact, k = 0 .. n
+    impulse = dt * 0.5 * (ma[:-1] + ma[1:]).sum() + dt * F.sum()
     print(f"m dv {m * v[-1]:.10f} N s, impulse {impulse:.10f} N s; peak contact force {F.max():.0f} N")
-    assert F.max() > 2 * m * g and v[-1] > 0.0  # it hit and was thrown back
+    assert F.max() > 2 * m * g and v.max() > 0.0  # it hit and was thrown back
     assert m * v[-1] == pytest.approx(impulse, rel=1e-9)
 
 
-def test_energy_of_a_dropped_body_does_not_grow_with_damped_newmark(tmp_path):
-    """The plate of the impulse test (100 kg, 2 mm above the block, 60 steps of 2 ms) with
-    Newmark's gamma = 0.6, beta = 0.3025: the total energy (the plate's kinetic and potential,
-    the block's kinetic, strain and potential) never exceeds its initial value while the plate
-    is off the block, and is below it the last time the plate is off the block. (With trapezoidal Newmark, gamma = 0.5, the impact
-    gains energy unless the time step resolves the penalty contact: +2.3 J of the 2 J drop at
-    2 ms, +0.27 J at 0.25 ms; README "Not yet".)"""
+def drop_energy(result):
+    """Total energy [J] per increment of a :func:`drop_plate` run (the plate's kinetic and
+    potential, the block's kinetic, strain and potential), its value at the release, and
+    the increments when the plate is off the block."""
     g, dt, n, m = DROP
-    result = drop_plate(tmp_path, beta=0.3025, gamma=0.6)
     dy = result.dynamics
     z = np.array([h.translation[0][2] for h in result.increments])
     v = np.array([h.velocity[0][2] for h in result.increments])
@@ -506,7 +486,33 @@ def test_energy_of_a_dropped_body_does_not_grow_with_damped_newmark(tmp_path):
          + block_mass * g * np.asarray(dy["mean_uz"]))
     E0 = np.asarray(dy["strain_energy"])[0]  # at rest, 2 mm above: the K0 state's strain energy
     off = F == 0.0  # no contact: no penalty energy stored
-    print(f"energy change off the block: max {np.max(E[off] - E0):.3e} J, last {E[off][-1] - E0:.3f} J")
     assert F.max() > 2 * m * g and np.any(off[np.argmax(F):])  # it hit, and left the block
+    return E, E0, off
+
+
+def test_energy_of_a_dropped_body_is_kept_by_trapezoidal_newmark(tmp_path):
+    """The plate of the impulse test (100 kg, 2 mm above the block, 60 steps of 2 ms) with
+    trapezoidal Newmark: it bounces several times (the time step does not resolve the penalty
+    contact), and every time it is off the block the total energy is the initial one to 0.5 %
+    of the drop's m g h, and never above it by more than 1e-3 of it. The normal force is the
+    discrete gradient of the penalty energy over the step and acts as an impulse (not carried
+    in the accelerations): with the end-point force of plain Newmark, the same run gained
+    +1.34 J of the 2 J drop (+67 %)."""
+    g, dt, n, m = DROP
+    E, E0, off = drop_energy(drop_plate(tmp_path))
+    drop = m * g * 0.002
+    print(f"energy change off the block: max {np.max(E[off] - E0):.3e} J, min {np.min(E[off] - E0):.3e} J "
+          f"of {drop:.2f} J")
+    assert np.max(E[off] - E0) < 1e-3 * drop
+    assert np.min(E[off] - E0) > -5e-3 * drop
+
+
+def test_energy_of_a_dropped_body_decays_with_damped_newmark(tmp_path):
+    """The same drop with Newmark's gamma = 0.6, beta = 0.3025 (the contact force at the step's
+    end, the accelerations carried by the GIMPs): the total energy never exceeds its initial
+    value while the plate is off the block, and is below it at the end."""
+    g, dt, n, m = DROP
+    E, E0, off = drop_energy(drop_plate(tmp_path, beta=0.3025, gamma=0.6))
+    print(f"energy change off the block: max {np.max(E[off] - E0):.3e} J, last {E[off][-1] - E0:.3f} J")
     assert np.max(E[off] - E0) < 1e-6 * m * g * 0.002
     assert E[off][-1] - E0 < -0.1 * m * g * 0.002  # damped

@@ -220,6 +220,24 @@ def test_dynamic_run_on_2_ranks_gives_the_serial_answer(tmp_path):
     assert [len(e) for e in one["errors"]] == [len(e) for e in two["errors"]]
 
 
+def test_dropped_plate_on_2_ranks_gives_the_serial_answer(tmp_path):
+    """The free plate dropped onto the elastic block (dynamic contact: the step-average
+    discrete-gradient force, its impulse taken out of the start accelerations; 30 steps,
+    contact from the 11th): the same plate velocity, contact forces and energies."""
+    from conftest import drop_plate_input
+
+    inp = drop_plate_input(tmp_path, (10.0, 0.002, 30, 100.0))
+    res = run_ranks(tmp_path, inp, (1, 2))
+    one, two = res[1], res[2]
+    F1, F2 = np.array(one["body_forces"]), np.array(two["body_forces"])
+    assert np.max(np.abs(F1)) > 2000.0  # [N]: it hit the block
+    assert np.max(np.abs(F1 - F2)) <= 1e-8 * np.max(np.abs(F1))
+    e1, e2 = np.array(one["dynamics"]["total_energy"]), np.array(two["dynamics"]["total_energy"])
+    assert np.allclose(e1, e2, rtol=1e-8, atol=0)
+    v1, v2 = np.array(one["velocity"]), np.array(two["velocity"])
+    assert np.max(np.abs(v1 - v2)) <= 1e-8 * np.max(np.abs(v1))
+
+
 def test_restart_of_a_dynamic_run_on_two_ranks_is_bit_for_bit(tmp_path):
     example = Path(__file__).resolve().parents[1] / "examples" / "free_vibration" / "input_data.json"
     data = json.loads(example.read_text())

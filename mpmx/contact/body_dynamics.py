@@ -48,6 +48,26 @@ class BodyMotion:
     acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) spatial [m/s^2]
     angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) body frame [rad/s]
     angular_acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) body frame [rad/s^2]
+    #: (6,) the share of the contact in ``acceleration`` and ``angular_acceleration``: the
+    #: last step's (average) contact force over the mass and J^-1 R^T times its torque
+    contact_acceleration: np.ndarray = field(default_factory=lambda: np.zeros(6))
+
+    def without_contact(self) -> "BodyMotion":
+        """The rates a Newmark step starts from: the contact acts within each step as an
+        impulse (:func:`advance`), so its share is taken out of the accelerations."""
+        c = np.asarray(self.contact_acceleration, dtype=float)
+        return BodyMotion(self.velocity, self.acceleration - c[:3], self.angular_velocity,
+                          self.angular_acceleration - c[3:])
+
+
+def contact_rates(mass: float, inertia, R: np.ndarray, force, torque) -> np.ndarray:
+    """(6,) the accelerations f / m and J^-1 R^T torque (body frame) of a contact ``force``
+    (3,) [N] and ``torque`` (3,) [N m] on a body of ``mass`` [kg], body-frame ``inertia``
+    (3,) [kg m^2] and rotation ``R`` (3, 3) (zero where the mass or inertia is zero)."""
+    J = np.asarray(inertia, dtype=float)
+    lin = np.asarray(force, dtype=float) / mass if mass > 0.0 else np.zeros(3)
+    rot = np.divide(R.T @ np.asarray(torque, dtype=float), J, out=np.zeros(3), where=J > 0.0)
+    return np.concatenate([lin, rot])
 
 
 @dataclass
@@ -58,6 +78,11 @@ class Newmark:
     dt: float  # [s]
     beta: float = 0.25
     gamma: float = 0.5
+
+    @property
+    def trapezoidal(self) -> bool:
+        """The contact acts as an impulse (:func:`advance`) in trapezoidal steps only."""
+        return self.beta == 0.25 and self.gamma == 0.5
 
 
 def _rates(x: np.ndarray, v_n: np.ndarray, a_n: np.ndarray, nm: Newmark) -> tuple[np.ndarray, np.ndarray]:
@@ -88,9 +113,23 @@ def inertia_terms(mass: float, inertia: np.ndarray, R_n: np.ndarray, db: np.ndar
     return np.concatenate([mass * a, tau]), K
 
 
-def advance(R_n: np.ndarray, db: np.ndarray, dtheta: np.ndarray, nm: Newmark) -> BodyMotion:
-    """The rates at t_{n+1} from the converged increments ``db``, ``dtheta`` (3,)."""
+def advance(R_n: np.ndarray, db: np.ndarray, dtheta: np.ndarray, nm: Newmark,
+            contact: np.ndarray | None = None) -> BodyMotion:
+    """The rates at t_{n+1} from the converged increments ``db``, ``dtheta`` (3,) of a step
+    that started from ``nm.motion`` (:meth:`BodyMotion.without_contact`).
+
+    ``contact`` (6,): :func:`contact_rates` of the step-average contact force and torque on
+    the body (:func:`mpmx.contact.penalty.dynamic_normal_force`). The contact acts over the
+    step as an impulse: the residual took it with the weight 1 / gamma, so that the velocity
+    v(db) gains dt c (c = f / m) from it, and the physical acceleration at t_{n+1} is
+    a(db) + (1 - 1 / gamma) c (alike for A with J^-1 R^T torque); ``c`` is kept, to be taken
+    out at the next step's start (:meth:`BodyMotion.without_contact`). With the
+    discrete-gradient normal force an impact then conserves energy with trapezoidal Newmark
+    (module :mod:`mpmx.dynamics.newmark`, Contact)."""
     mo = nm.motion
     a, v = _rates(db, mo.velocity, mo.acceleration, nm)
     A, W = _rates(R_n.T @ dtheta, mo.angular_velocity, mo.angular_acceleration, nm)
-    return BodyMotion(velocity=v, acceleration=a, angular_velocity=W, angular_acceleration=A)
+    c = np.zeros(6) if contact is None or not nm.trapezoidal else np.asarray(contact, dtype=float)
+    k = 1.0 - 1.0 / nm.gamma
+    return BodyMotion(velocity=v, acceleration=a + k * c[:3], angular_velocity=W,
+                      angular_acceleration=A + k * c[3:], contact_acceleration=c.copy())

@@ -105,8 +105,16 @@ def body_steps(bodies: list, path, t_start: float, t_end: float, gravity: np.nda
                             dtheta_prescribed=dth_p, weight=body.mass * factor * gravity,
                             margin=margin, radius=radius, k_start=body.normal_penalty * E * h,
                             newmark=None if newmark is None else Newmark(
-                                body.motion or BodyMotion(), newmark.dt, newmark.beta, newmark.gamma)))
+                                _start_rates(body.motion or BodyMotion(), newmark), newmark.dt,
+                                newmark.beta, newmark.gamma)))
     return out
+
+
+def _start_rates(motion, newmark):
+    """A body's rates at a dynamic step's start: in a trapezoidal step the contact acts within
+    the step as an impulse, so the last step's contact share of the accelerations is taken out
+    (:func:`mpmx.contact.body_dynamics.advance`)."""
+    return motion.without_contact() if newmark.trapezoidal else motion
 
 
 class CoupledSystem:
@@ -305,12 +313,30 @@ class CoupledSystem:
                 "dest_K": dest_K, "dest_mb": dest_mb, "dest_b": dest_b}
 
 
-def commit(system: CoupledSystem, du_local: np.ndarray) -> None:
+def contact_on_bodies(system: CoupledSystem, contact) -> list:
+    """Per free body of ``system``: the (step-average) contact force (3,) [N] and torque (3,)
+    [N m] about its centre on the body, summed over the ranks (collective)."""
+    out = np.zeros((len(system.steps), 6))
+    if contact is not None:
+        f = contact.average_force
+        for k, st in enumerate(system.steps):
+            s = contact.body == st.index
+            c = system.bodies[st.index].centre
+            out[k, :3] = -f[s].sum(axis=0)
+            out[k, 3:] = -np.cross(contact.x[s] - c, f[s]).sum(axis=0)
+    out = system.comm.allreduce(out)
+    return [(row[:3], row[3:]) for row in out]
+
+
+def commit(system: CoupledSystem, du_local: np.ndarray, contact=None) -> None:
     """After a converged step: each free body takes the pose of the solution (local dofs
-    ``du_local``) as its committed pose. Raises StepFailure (the step is cut) when a body
-    point moved further than the contact search looked (contacts could have been missed)."""
+    ``du_local``) as its committed pose, and in a dynamic step its rates at the step's end
+    (with the ``contact`` state's impulse, :func:`mpmx.contact.body_dynamics.advance`).
+    Raises StepFailure (the step is cut) when a body point moved further than the contact
+    search looked (contacts could have been missed)."""
     n = system.n_mpm
     system.place(du_local[n:])
+    loads = contact_on_bodies(system, contact)
     for k, st in enumerate(system.steps):
         body = system.bodies[st.index]
         d = du_local[n + 6 * k:n + 6 * k + 6]
@@ -318,13 +344,14 @@ def commit(system: CoupledSystem, du_local: np.ndarray) -> None:
         if 2.0 * motion > st.margin - 0.25 * system.inner.grid.h:
             raise StepFailure(f"the free body {body.name} moved {motion:.3g} m in the step, "
                               f"beyond the contact search margin ({st.margin:.3g} m)")
-    from mpmx.contact.body_dynamics import BodyMotion, advance
+    from mpmx.contact.body_dynamics import BodyMotion, advance, contact_rates
 
     for k, st in enumerate(system.steps):
         body = system.bodies[st.index]
         d = du_local[n + 6 * k:n + 6 * k + 6]
-        body.motion = BodyMotion() if st.newmark is None else advance(  # at rest in static steps
-            pose.matrix(st.q_start), st.db_prescribed + d[:3], st.dtheta_prescribed + d[3:], st.newmark)
+        c = contact_rates(body.mass, body.inertia, body.rotation, *loads[k])
+        body.motion = BodyMotion(contact_acceleration=c) if st.newmark is None else advance(  # static: at rest
+            pose.matrix(st.q_start), st.db_prescribed + d[:3], st.dtheta_prescribed + d[3:], st.newmark, c)
         body.committed = (body.translation.copy(), body.quaternion.copy())
         body.last_motion = float(np.linalg.norm(st.db_prescribed + d[:3])
                                  + np.linalg.norm(st.dtheta_prescribed + d[3:]) * st.radius)

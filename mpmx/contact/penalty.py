@@ -45,7 +45,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpmx.contact.features import SignedDistance
-from mpmx.contact.rigid import RigidBody
 from mpmx.grid import VERTEX_OFFSETS, StructuredGrid, q1_basis
 
 #: (8, 3) signs of the corners of a box, tensor-product order.
@@ -69,6 +68,10 @@ class ContactCorners:
     f_T_old: np.ndarray  # (nc, 3) tangential force at the end of the previous step [N]
     slipped: np.ndarray  # (nc,) bool, the corner slipped at the end of the previous step
     db: np.ndarray  # (nc, 3) motion over this step of the body point under the corner [m]
+    #: a dynamic step's contact: the residual weight 1 / gamma of the step-average corner
+    #: forces (:func:`dynamic_normal_force`, :mod:`mpmx.dynamics.newmark`); 0 in static steps
+    dynamic: float = 0.0
+    gap_start: np.ndarray | None = None  # (nc,) signed gap at the step's start (dynamic) [m]
 
     @property
     def size(self) -> int:
@@ -154,8 +157,7 @@ class FrictionHistory:
         out, slip = np.zeros((keys.size, 3)), np.zeros(keys.size, dtype=bool)
         if self.keys.size == 0:
             return out, slip
-        pos = np.clip(np.searchsorted(self.keys, keys), 0, self.keys.size - 1)
-        hit = self.keys[pos] == keys
+        pos, hit = _find(self.keys, keys)
         out[hit] = self.f_T[pos[hit]]
         if self.slip is not None:
             slip[hit] = self.slip[pos[hit]]
@@ -168,6 +170,12 @@ class FrictionHistory:
             keys, f_T, slip = (np.concatenate(comm.allgather(a)) for a in (keys, f_T, slip))
         order = np.argsort(keys, kind="stable")
         return cls(keys=keys[order], f_T=f_T[order].reshape(-1, 3), slip=slip[order].astype(bool))
+
+
+def _find(sorted_keys: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position of each of ``keys`` in the non-empty ``sorted_keys`` and whether it is there."""
+    pos = np.clip(np.searchsorted(sorted_keys, keys), 0, sorted_keys.size - 1)
+    return pos, sorted_keys[pos] == keys
 
 
 @dataclass
@@ -185,6 +193,17 @@ class ContactState:
     slip: np.ndarray  # (nc,) bool, active corners on the Coulomb cone
     stiffness: np.ndarray  # (nc, 3, 3) corner stiffness K_c = -d force / d x_c [N/m]
     feature: np.ndarray | None = None  # (nc,) feature code of the closest point (contact.features)
+    #: ``force`` and ``stiffness`` are the corner forces as the residual takes them: in a
+    #: dynamic step ``scale`` = 1 / gamma times the step-average force (1 in static steps);
+    #: ``f_T`` and the reported forces (:meth:`body_force`, :meth:`triangle_forces`,
+    #: :attr:`average_force`) are the physical ones
+    scale: float = 1.0
+
+    @property
+    def average_force(self) -> np.ndarray:
+        """(nc, 3) the force on the deformable body at each corner [N]: in a dynamic step its
+        average over the step (whose impulse is dt times it), in a static step the force."""
+        return self.force / self.scale if self.scale != 1.0 else self.force
 
     def roundoff_squares(self, eps_N: np.ndarray) -> float:
         """Sum over the penetrating corners of (eps_N |x_c|_max)^2 [N^2]: the gap g is a
@@ -193,23 +212,24 @@ class ContactState:
         remove (see :func:`mpmx.simulation.newton`)."""
         if not np.any(self.active):
             return 0.0
-        scale = eps_N[self.active] * np.max(np.abs(self.x[self.active]), axis=1)
+        scale = self.scale * eps_N[self.active] * np.max(np.abs(self.x[self.active]), axis=1)
         return float(np.sum(scale**2))
 
     def body_force(self, j: int) -> np.ndarray:
         """(3,) resultant force of rigid body ``j`` on the deformable body [N]."""
-        return self.force[self.body == j].sum(axis=0)
+        return self.average_force[self.body == j].sum(axis=0)
 
     @property
     def total_force(self) -> np.ndarray:
         """(3,) resultant force of all rigid bodies on the deformable body [N]."""
-        return self.force.sum(axis=0)
+        return self.average_force.sum(axis=0)
 
     def triangle_forces(self, n_triangles: int, j: int = 0) -> np.ndarray:
         """(n_triangles, 3) contact force on each triangle of rigid body ``j`` [N] (the
         reaction of the corner forces: minus their sum per triangle)."""
         s = self.body == j
-        return -np.stack([np.bincount(self.triangle[s], weights=self.force[s, i], minlength=n_triangles)
+        f = self.average_force
+        return -np.stack([np.bincount(self.triangle[s], weights=f[s, i], minlength=n_triangles)
                           for i in range(3)], axis=1)
 
 
@@ -276,13 +296,24 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
     nc = corners.size
     sd = _signed_distances(x, corners.body, bodies)
     gap, normal = sd.gap, sd.normal
-    active = gap < 0.0
-    f_N = np.where(active, -corners.eps_N * gap, 0.0)
-    force = f_N[:, None] * normal
     B = sd.curvature()  # g dn/dx, zero on faces and flat features
     stiffness = np.zeros((nc, 3, 3))
-    eps = corners.eps_N[active, None, None]
-    stiffness[active] = eps * normal[active, :, None] * normal[active, None, :] + eps * B[active]
+    if corners.dynamic:  # the step-average (discrete-gradient) normal force
+        if corners.gap_start is None:  # the corner against the body at the step's start pose
+            corners.gap_start = _signed_distances(corners.X + corners.db, corners.body, bodies).gap
+        f_N, dfN = dynamic_normal_force(corners.eps_N, corners.gap_start, gap)
+        active = f_N > 0.0
+        a = np.flatnonzero(active)
+        g = gap[a]
+        curv = np.where(np.abs(g) > 0.0, f_N[a] / np.where(g != 0.0, g, 1.0), 0.0)
+        stiffness[a] = (dfN[a, None, None] * normal[a, :, None] * normal[a, None, :]
+                        - curv[:, None, None] * B[a])
+    else:
+        active = gap < 0.0
+        f_N = np.where(active, -corners.eps_N * gap, 0.0)
+        eps = corners.eps_N[active, None, None]
+        stiffness[active] = eps * normal[active, :, None] * normal[active, None, :] + eps * B[active]
+    force = f_N[:, None] * normal
     f_T = np.zeros((nc, 3))
     slip = np.zeros(nc, dtype=bool)
     fric = np.flatnonzero(active & (corners.mu > 0.0))
@@ -300,5 +331,40 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
                                              corners.slipped[fric] if predictor else None, turning)
         force[fric] += f_T[fric]
         stiffness[fric] += K_T
+    scale = 1.0
+    if corners.dynamic:
+        scale = corners.dynamic
+        force, stiffness = scale * force, scale * stiffness
     return ContactState(x=x, gap=gap, normal=normal, force=force, active=active, triangle=sd.triangle,
-                        body=corners.body, f_T=f_T, slip=slip, stiffness=stiffness, feature=sd.feature)
+                        body=corners.body, f_T=f_T, slip=slip, stiffness=stiffness, feature=sd.feature,
+                        scale=scale)
+
+
+def dynamic_normal_force(eps_N: np.ndarray, gap_start: np.ndarray, gap: np.ndarray):
+    """The step-average normal force of a dynamic step and its derivative with respect to the
+    penetration s = -g: the discrete gradient of the penalty energy Phi(s) = eps_N <s>^2 / 2
+    between the step's start (s_n = -``gap_start``) and end (s = -``gap``),
+
+        f_N = (Phi(s) - Phi(s_n)) / (s - s_n)  (eps_N (s + s_n) / 2 in contact at both ends),
+
+    so that its work f_N (s - s_n) over the step is exactly the change of the penalty energy
+    (Gonzalez's discrete gradient; Laursen and Chawla 1997, Hauret and Le Tallec 2006, for
+    penalty contact). A corner that enters the body in the step gets less than eps_N s, one
+    that leaves it still gets eps_N s_n^2 / (2 (s_n - s)): the trapezoidal rule's end-point
+    forces would make the impact absorb too much on entry and give back too much on exit.
+    All arrays (nc,); returns f_N [N] and d f_N / d s [N/m]."""
+    s, sn = -gap, -gap_start
+    f = np.zeros_like(s)
+    df = np.zeros_like(s)
+    both = (s >= 0.0) & (sn >= 0.0)
+    f[both] = 0.5 * eps_N[both] * (s[both] + sn[both])
+    df[both] = 0.5 * eps_N[both]
+    enter = (s > 0.0) & (sn < 0.0)  # s - sn > s > 0
+    e, d = eps_N[enter], s[enter] - sn[enter]
+    f[enter] = 0.5 * e * s[enter] ** 2 / d
+    df[enter] = 0.5 * e * s[enter] * (s[enter] - 2.0 * sn[enter]) / d**2
+    leave = (sn > 0.0) & (s < 0.0)  # sn - s > sn > 0
+    e, d = eps_N[leave], sn[leave] - s[leave]
+    f[leave] = 0.5 * e * sn[leave] ** 2 / d
+    df[leave] = 0.5 * e * sn[leave] ** 2 / d**2
+    return f, df

@@ -65,6 +65,12 @@ class Newmark:
     dt: float
 
     @property
+    def trapezoidal(self) -> bool:
+        """beta = 1/4, gamma = 1/2: the energy-conserving rule, with the contact as an impulse
+        of the discrete-gradient force (module doc, Contact)."""
+        return self.beta == 0.25 and self.gamma == 0.5
+
+    @property
     def mass_factor(self) -> float:
         """d a / d du = 1 / (beta dt^2) [1/s^2]."""
         return 1.0 / (self.beta * self.dt**2)
@@ -181,37 +187,55 @@ def _solve(ksp, M, rhs):
     return x
 
 
+class MassSolver:
+    """The step's consistent mass M, zero rows and columns on ``fixed`` (owned global dofs)
+    but a unit diagonal, with one LU factorisation (collective): :meth:`solve` gives w with
+    M w = b for right-hand sides b on this rank's local dofs (summed over the ranks). Raises
+    SolverError for a singular mass (the factorisation fails) or a solve whose relative
+    residual exceeds ``PROJECTION_RTOL`` (an ill-conditioned one)."""
+
+    def __init__(self, system: "StepSystem", mass_data: np.ndarray, fixed: np.ndarray):
+        from petsc4py import PETSc
+
+        from mpmx.fem import DistributedSystem
+
+        bg = system.bg
+        self.dist = DistributedSystem(bg.comm, system.touched_blocks, bg.num_blocks, bg.block_range)
+        self.M = self.dist.matrix(system.matrix(mass_data.copy()))  # (the solve zeroes rows: a copy)
+        self.rows = fixed.astype(PETSc.IntType)
+        self.M.zeroRowsColumns(self.rows, diag=1.0)
+        self.ksp = _direct_ksp(bg.comm)
+        self.ksp.setOperators(self.M)
+
+    def solve(self, moments: list[np.ndarray]) -> list[np.ndarray]:
+        from petsc4py import PETSc
+
+        out = []
+        for b in moments:
+            rhs = self.dist.to_global(b)
+            rhs.setValues(self.rows, np.zeros(self.rows.size), addv=PETSc.InsertMode.INSERT_VALUES)
+            rhs.assemble()
+            x = _solve(self.ksp, self.M, rhs)
+            out.append(self.dist.to_local(x))
+            rhs.destroy(); x.destroy()
+        return out
+
+    def destroy(self) -> None:
+        self.ksp.destroy()
+        self.M.destroy()
+
+
 def project(system: "StepSystem", mass_data: np.ndarray, fixed: np.ndarray,
             moments: list[np.ndarray]) -> list[np.ndarray]:
     """Consistent-mass L2 projections: solve M w = b for each right-hand side ``moments``
     (local dof arrays, summed over the ranks), with w = 0 on ``fixed`` (owned global dofs), by
-    one LU factorisation of M; returns each w at this rank's local dofs (collective). Raises
-    SolverError for a singular mass (the factorisation fails) or a solve whose relative
-    residual exceeds ``PROJECTION_RTOL`` (an ill-conditioned one)."""
-    from petsc4py import PETSc
-
-    from mpmx.fem import DistributedSystem
-
-    bg = system.bg
-    dist = DistributedSystem(bg.comm, system.touched_blocks, bg.num_blocks, bg.block_range)
-    M = dist.matrix(system.matrix(mass_data.copy()))  # (the solve zeroes rows: a copy)
-    rows = fixed.astype(PETSc.IntType)
-    M.zeroRowsColumns(rows, diag=1.0)
-    ksp = _direct_ksp(bg.comm)
-    out = []
+    one LU factorisation of M (:class:`MassSolver`); returns each w at this rank's local dofs
+    (collective)."""
+    solver = MassSolver(system, mass_data, fixed)
     try:
-        ksp.setOperators(M)
-        for b in moments:
-            rhs = dist.to_global(b)
-            rhs.setValues(rows, np.zeros(rows.size), addv=PETSc.InsertMode.INSERT_VALUES)
-            rhs.assemble()
-            x = _solve(ksp, M, rhs)
-            out.append(dist.to_local(x))
-            rhs.destroy(); x.destroy()
+        return solver.solve(moments)
     finally:
-        ksp.destroy()
-        M.destroy()
-    return out
+        solver.destroy()
 
 
 class DynamicSystem:
@@ -226,14 +250,16 @@ class DynamicSystem:
     """
 
     def __init__(self, system: "StepSystem", newmark: Newmark, mass_data: np.ndarray,
-                 v: np.ndarray, a: np.ndarray):
+                 v: np.ndarray, a: np.ndarray, fixed: np.ndarray | None = None):
         self.system = system
+        self.fixed = np.zeros(0, dtype=np.int64) if fixed is None else fixed  # owned global dofs
         self.newmark = newmark
         self.mass_data = mass_data
         self.M = local_mass_matrix(system, mass_data)
         self._M_petsc = None
         self.v, self.a = v, a  # (local dofs,) nodal velocity and acceleration at the step start
         self.terms: list = []
+        self.mass_solver: MassSolver | None = None  # the projection's LU, kept for end_step
         self._du = None  # the last evaluated increment (for roundoff_squares)
 
     def __getattr__(self, name):
@@ -280,26 +306,75 @@ class DynamicSystem:
         return r, f_int, f_ext, K, trial, contact
 
 
+def nodal_corner_forces(system: "StepSystem", forces: np.ndarray) -> np.ndarray:
+    """(local dofs,) sum_c N_v(X_c) f_c of corner forces ``forces`` (nc, 3) of the step's
+    contact corners."""
+    return np.bincount(system.corner_dofs.ravel(), minlength=system.num_dofs,
+                       weights=np.einsum("ca,ci->cai", system.corners.N, forces).ravel())
+
+
+def smooth_forces(model: "Model", system: "StepSystem", t_start: float, t_end: float) -> np.ndarray:
+    """(local dofs,) f_ext - f_int at the step's start without the contact forces, on the
+    step's basis: the step system's residual at du = 0 without its corners, its gravity taken
+    back from the load factor of ``t_end`` to that of ``t_start`` (pseudo-times; a traction
+    is taken at the step's end)."""
+    corners = system.corners
+    system.corners = None
+    try:
+        r0 = system.evaluate(np.zeros(system.num_dofs), tangent=False)[0]
+    finally:
+        system.corners = corners
+    change = model.path.gravity_factor(t_end) - model.path.gravity_factor(t_start)
+    if change != 0.0 and np.any(model.gravity != 0.0):
+        weight = gimp_mass(model)[:, None] * model.gravity[None, :]
+        r0 = r0 + change * gimp_to_nodes(system, weight)
+    return -r0
+
+
 def dynamic_system(model: "Model", system: "StepSystem", fixed: np.ndarray,
-                   newmark: Newmark) -> DynamicSystem:
-    """Stage 1 of a dynamic step: the mass of ``system``'s step and the projection of the GIMP
-    velocities and accelerations to its nodes (collective; skipped when every GIMP is at rest)."""
+                   newmark: Newmark, t_start: float = 0.0, t_end: float = 0.0) -> DynamicSystem:
+    """Stage 1 of a dynamic step: the mass of ``system``'s step, the projection of the GIMP
+    velocities to its nodes and the nodal acceleration of the equation of motion at the step's
+    start without the contact, M a_n = f_ext - f_int (module doc, Contact; collective)."""
     st = model.state
     mass = gimp_mass(model)
     data = mass_values(system, mass)
-    comm = system.bg.comm
-    moving = comm.allreduce(bool(np.any(st.velocity) or np.any(st.acceleration)), op=MPI.LOR)
-    if moving:
-        v, a = project(system, data, fixed, [gimp_to_nodes(system, mass[:, None] * st.velocity),
-                                             gimp_to_nodes(system, mass[:, None] * st.acceleration)])
-    else:
-        v, a = np.zeros(system.num_dofs), np.zeros(system.num_dofs)
-    return DynamicSystem(system, newmark, data, v, a)
+    solver = MassSolver(system, data, fixed)
+    if newmark.trapezoidal:  # the acceleration of the equation of motion, without the contact
+        b_a = smooth_forces(model, system, t_start, t_end)
+    else:  # the GIMPs' accelerations, projected
+        b_a = gimp_to_nodes(system, mass[:, None] * st.acceleration)
+    v, a = solver.solve([gimp_to_nodes(system, mass[:, None] * st.velocity), b_a])
+    if system.corners is not None and newmark.trapezoidal:  # step-average contact (contact.penalty)
+        system.corners.dynamic = 1.0 / newmark.gamma
+    out = DynamicSystem(system, newmark, data, v, a, fixed)
+    out.mass_solver = solver
+    return out
 
 
-def end_step(model: "Model", system: "StepSystem | DynamicSystem", du: np.ndarray) -> None:
+def contact_impulse_rate(system: "DynamicSystem", contact) -> np.ndarray | None:
+    """(local dofs,) w = M^-1 f_c of the step-average contact forces f_c at the nodes (their
+    impulse over the step is dt f_c), zero on the fixed dofs; None without contact forces
+    (collective). Uses (and then frees) the step's mass factorisation."""
+    inner = system.system
+    comm = inner.bg.comm
+    has = contact is not None and bool(np.any(contact.force))
+    if not comm.allreduce(has, op=MPI.LOR):
+        return None
+    f_c = np.zeros(inner.num_dofs)
+    if has:
+        f_c = np.bincount(inner.corner_dofs.ravel(), minlength=inner.num_dofs,
+                          weights=np.einsum("ca,ci->cai", inner.corners.N, contact.average_force).ravel())
+    if system.mass_solver is None:
+        system.mass_solver = MassSolver(inner, system.mass_data, system.fixed)
+    return system.mass_solver.solve([f_c])[0]
+
+
+def end_step(model: "Model", system: "StepSystem | DynamicSystem", du: np.ndarray,
+             contact=None) -> None:
     """Stage 4 of a step, before the GIMPs move: a dynamic step gives each GIMP the nodal
-    a(du) and v_new of its end (:class:`DynamicSystem`); a static one leaves them at rest."""
+    acceleration and velocity of its end (:class:`DynamicSystem`, with the converged
+    ``contact`` state: the contact impulse, module doc); a static one leaves them at rest."""
     st = model.state
     if not isinstance(system, DynamicSystem):  # (or a wrapper of one: mpmx.dynamics.stepping)
         system = getattr(system, "inner", None)
@@ -309,7 +384,14 @@ def end_step(model: "Model", system: "StepSystem | DynamicSystem", du: np.ndarra
             st.acceleration = np.zeros_like(st.acceleration)
         return
     du = du[:system.num_dofs]  # the MPM dofs (a wrapper's follow them)
+    nm = system.newmark
     a_new = system.acceleration(du)
-    v_new = system.newmark.velocity(system.v, system.a, a_new)
+    v_new = nm.velocity(system.v, system.a, a_new)
+    w = contact_impulse_rate(system, contact) if nm.trapezoidal else None
+    if w is not None:  # the contact's share of a(du) was weighted 1 / gamma: the physical one
+        a_new = a_new + (1.0 - 1.0 / nm.gamma) * w
+    if system.mass_solver is not None:
+        system.mass_solver.destroy()
+        system.mass_solver = None
     st.velocity = nodes_to_gimps(system.system, v_new, st.size)
     st.acceleration = nodes_to_gimps(system.system, a_new, st.size)

@@ -40,9 +40,9 @@ def step_system(model, system, fixed: np.ndarray, t_end: float, dt: float):
         inner = getattr(system, "inner", None)
         if inner is not None:
             system.inner = dynamic_system(model, inner, fixed[fixed < 3 * system.bg.num_blocks],
-                                          newmark)
+                                          newmark, t_end - dt, t_end)
             return system
-        return dynamic_system(model, system, fixed, newmark)
+        return dynamic_system(model, system, fixed, newmark, t_end - dt, t_end)
 
 
 def shown_time(model, t_end: float, dt: float) -> tuple[float, float]:

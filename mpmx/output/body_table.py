@@ -42,7 +42,7 @@ def body_states(bodies: list, contact, comm, previous, dt: float, dynamic: bool 
     if contact is not None:
         for j, body in enumerate(bodies):
             s = contact.body == j
-            torque[j] = -np.cross(contact.x[s] - body.centre, contact.force[s]).sum(axis=0)
+            torque[j] = -np.cross(contact.x[s] - body.centre, contact.average_force[s]).sum(axis=0)
     torque = comm.allreduce(torque)
     rotation = np.array([body.quaternion for body in bodies]).reshape(nb, 4)
     translation = np.array([body.translation for body in bodies]).reshape(nb, 3)
