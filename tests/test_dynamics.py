@@ -412,9 +412,7 @@ def test_tutorial_cube_pushed_slowly_gives_the_static_answer(tmp_path, tutorial_
     res = run(d, tmp_path)
     print(res.summary, tutorial_run.summary)
     assert res.avg_stress_zz == pytest.approx(tutorial_run.avg_stress_zz, rel=1e-4)  # 2e-6
-    # the dynamic contact force is the step average (contact.penalty.dynamic_normal_force):
-    # the height lags the static one by about half a step's penetration change (3.3e-6)
-    assert res.final_height == pytest.approx(tutorial_run.final_height, rel=1e-5)
+    assert res.final_height == pytest.approx(tutorial_run.final_height, rel=1e-6)
     assert res.dynamics["kinetic_energy"][-1] > 0.0  # it is a dynamic run
 
 

@@ -490,21 +490,33 @@ def drop_energy(result):
     return E, E0, off
 
 
-def test_energy_of_a_dropped_body_is_kept_by_trapezoidal_newmark(tmp_path):
+def test_energy_of_a_dropped_body_is_kept_by_the_energy_conserving_contact(tmp_path):
     """The plate of the impulse test (100 kg, 2 mm above the block, 60 steps of 2 ms) with
-    trapezoidal Newmark: it bounces several times (the time step does not resolve the penalty
-    contact), and every time it is off the block the total energy is the initial one to 0.5 %
-    of the drop's m g h, and never above it by more than 1e-3 of it. The normal force is the
-    discrete gradient of the penalty energy over the step and acts as an impulse (not carried
-    in the accelerations): with the end-point force of plain Newmark, the same run gained
-    +1.34 J of the 2 J drop (+67 %)."""
+    trapezoidal Newmark and ``"contact integration": "energy conserving"``: it bounces several
+    times (the time step does not resolve the penalty contact), and every time it is off the
+    block the total energy is the initial one to 0.5 % of the drop's m g h, and never above it
+    by more than 1e-3 of it. (The normal force is the discrete gradient of the penalty energy
+    over the step, acting as an impulse; with the end-point force carried in the accelerations,
+    the scheme before it, the same run gained +1.34 J of the 2 J drop.)"""
     g, dt, n, m = DROP
-    E, E0, off = drop_energy(drop_plate(tmp_path))
+    E, E0, off = drop_energy(drop_plate(tmp_path, **{"contact integration": "energy conserving"}))
     drop = m * g * 0.002
     print(f"energy change off the block: max {np.max(E[off] - E0):.3e} J, min {np.min(E[off] - E0):.3e} J "
           f"of {drop:.2f} J")
     assert np.max(E[off] - E0) < 1e-3 * drop
     assert np.min(E[off] - E0) > -5e-3 * drop
+
+
+def test_energy_of_a_dropped_body_never_grows_with_the_end_of_step_contact(tmp_path):
+    """The same drop with the default ``"contact integration": "end of step"`` (backward Euler
+    for the contact impulse): the energy off the block never exceeds the initial one (by 1e-3
+    of m g h) and the bounces lose a part of it (0.56 J of 2 J measured)."""
+    g, dt, n, m = DROP
+    E, E0, off = drop_energy(drop_plate(tmp_path))
+    drop = m * g * 0.002
+    print(f"energy change off the block: max {np.max(E[off] - E0):.3e} J, last {E[off][-1] - E0:.3e} J")
+    assert np.max(E[off] - E0) < 1e-3 * drop
+    assert E[off][-1] - E0 < -0.05 * drop
 
 
 def test_energy_of_a_dropped_body_decays_with_damped_newmark(tmp_path):

@@ -221,12 +221,12 @@ def test_dynamic_run_on_2_ranks_gives_the_serial_answer(tmp_path):
 
 
 def test_dropped_plate_on_2_ranks_gives_the_serial_answer(tmp_path):
-    """The free plate dropped onto the elastic block (dynamic contact: the step-average
-    discrete-gradient force, its impulse taken out of the start accelerations; 30 steps,
-    contact from the 11th): the same plate velocity, contact forces and energies."""
+    """The free plate dropped onto the elastic block (dynamic contact, ``energy conserving``:
+    the discrete-gradient force from the corners' start and end gaps, acting as an impulse;
+    30 steps, contact from the 11th): the same plate velocity, contact forces and energies."""
     from conftest import drop_plate_input
 
-    inp = drop_plate_input(tmp_path, (10.0, 0.002, 30, 100.0))
+    inp = drop_plate_input(tmp_path, (10.0, 0.002, 30, 100.0), **{"contact integration": "energy conserving"})
     res = run_ranks(tmp_path, inp, (1, 2))
     one, two = res[1], res[2]
     F1, F2 = np.array(one["body_forces"]), np.array(two["body_forces"])

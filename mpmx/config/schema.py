@@ -230,6 +230,16 @@ NEWMARK_KEYS: dict[str, Key] = {
     "gamma": number("Newmark gamma of `dynamic` stages: v_new = v + dt ((1 - gamma) a + gamma "
                     "a_new). Above 1/2 it damps high frequencies (with beta = (gamma + 1/2)^2 / "
                     "4 the most).", 0.5, ge=0.5, le=1),
+    "contact integration": choice(
+        "How a `dynamic` step integrates the rigid-body contact: its force acts as an impulse "
+        "over the step (not carried in the accelerations), either `end of step` (the penalty "
+        "force at the step's end, backward Euler: an impact never gains energy but loses part "
+        "of its rebound; a contact that slides or rolls acts where the body is) or `energy "
+        "conserving` (the discrete gradient of the penalty energy between the step's start and "
+        "end: an impact keeps its energy, but on a curved body that slides or rolls the force "
+        "acts about half a step behind, docs/method.md#dynamic-stages). Trapezoidal Newmark "
+        "only (beta 1/4, gamma 1/2); with gamma > 1/2 the contact force is the step end's, "
+        "carried in the accelerations.", ("end of step", "energy conserving"), "end of step"),
 }
 
 #: One entry of ``"Stages"``.

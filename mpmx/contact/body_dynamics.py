@@ -80,8 +80,9 @@ class Newmark:
     gamma: float = 0.5
 
     @property
-    def trapezoidal(self) -> bool:
-        """The contact acts as an impulse (:func:`advance`) in trapezoidal steps only."""
+    def impulse(self) -> bool:
+        """The contact acts as an impulse over the step (:func:`advance`): in trapezoidal steps
+        (as :attr:`mpmx.dynamics.newmark.Newmark.impulse`)."""
         return self.beta == 0.25 and self.gamma == 0.5
 
 
@@ -129,7 +130,7 @@ def advance(R_n: np.ndarray, db: np.ndarray, dtheta: np.ndarray, nm: Newmark,
     mo = nm.motion
     a, v = _rates(db, mo.velocity, mo.acceleration, nm)
     A, W = _rates(R_n.T @ dtheta, mo.angular_velocity, mo.angular_acceleration, nm)
-    c = np.zeros(6) if contact is None or not nm.trapezoidal else np.asarray(contact, dtype=float)
+    c = np.zeros(6) if contact is None or not nm.impulse else np.asarray(contact, dtype=float)
     k = 1.0 - 1.0 / nm.gamma
     return BodyMotion(velocity=v, acceleration=a + k * c[:3], angular_velocity=W,
                       angular_acceleration=A + k * c[3:], contact_acceleration=c.copy())

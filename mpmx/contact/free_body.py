@@ -111,10 +111,10 @@ def body_steps(bodies: list, path, t_start: float, t_end: float, gravity: np.nda
 
 
 def _start_rates(motion, newmark):
-    """A body's rates at a dynamic step's start: in a trapezoidal step the contact acts within
-    the step as an impulse, so the last step's contact share of the accelerations is taken out
+    """A body's rates at a dynamic step's start: the contact acts within the step as an
+    impulse, so the last step's contact share of the accelerations is taken out
     (:func:`mpmx.contact.body_dynamics.advance`)."""
-    return motion.without_contact() if newmark.trapezoidal else motion
+    return motion.without_contact() if newmark.impulse else motion
 
 
 class CoupledSystem:

@@ -72,6 +72,7 @@ class ContactCorners:
     #: forces (:func:`dynamic_normal_force`, :mod:`mpmx.dynamics.newmark`); 0 in static steps
     dynamic: float = 0.0
     gap_start: np.ndarray | None = None  # (nc,) signed gap at the step's start (dynamic) [m]
+    conserving: bool = False  # dynamic: the discrete-gradient normal force, else the end-of-step one
 
     @property
     def size(self) -> int:
@@ -298,7 +299,7 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
     gap, normal = sd.gap, sd.normal
     B = sd.curvature()  # g dn/dx, zero on faces and flat features
     stiffness = np.zeros((nc, 3, 3))
-    if corners.dynamic:  # the step-average (discrete-gradient) normal force
+    if corners.dynamic and corners.conserving:  # the step-average (discrete-gradient) normal force
         if corners.gap_start is None:  # the corner against the body at the step's start pose
             corners.gap_start = _signed_distances(corners.X + corners.db, corners.body, bodies).gap
         f_N, dfN = dynamic_normal_force(corners.eps_N, corners.gap_start, gap)

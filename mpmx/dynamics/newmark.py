@@ -12,15 +12,17 @@ displacement increment du of the step as the unknown:
    mass is positive definite on every node a GIMP supports, the Newton matrix
    K + M / (beta dt^2) carries the stiffness ghost penalty, and a ghost mass, tried, lost
    8x more energy on cut cells: docs/method.md, Dynamic stages).
-2. **Projection** (:func:`project`): the nodal velocity and acceleration at the step start are
-   the consistent-mass L2 projections of the GIMPs' momentum and of m_p a_p:
-   M v_n = sum_p m_p S_vp v_p,  M a_n = sum_p m_p S_vp a_p,  zero on the step's fixed dofs,
-   by one LU factorisation (MUMPS where PETSc has it). A failed factorisation, or a relative
-   residual above ``PROJECTION_RTOL`` (a singular or ill-conditioned mass), stops the run with a
-   :class:`~mpmx.errors.SolverError` (exit status 3) naming the projection; it is not a step
-   to cut (the mass does not depend on dt). (CG was not kept: on cut cells the mass's
-   condition number reaches 1e9, 7e8 measured, as nodes see a GIMP corner only, and CG then
-   took 0.1 s per step on 325 GIMPs.)
+2. **Projection** (:class:`MassSolver`): the nodal velocity at the step start is the
+   consistent-mass L2 projection of the GIMPs' momentum, M v_n = sum_p m_p S_vp v_p, zero on
+   the step's fixed dofs, by one LU factorisation (MUMPS where PETSc has it). The nodal
+   acceleration is, with trapezoidal Newmark, that of the equation of motion without the
+   contact, M a_n = f_ext - f_int at du = 0 on the step's basis (:func:`smooth_forces`), and
+   with gamma > 1/2 the projection M a_n = sum_p m_p S_vp a_p. A failed factorisation, or a
+   relative residual above ``PROJECTION_RTOL`` (a singular or ill-conditioned mass), stops the
+   run with a :class:`~mpmx.errors.SolverError` (exit status 3) naming the projection; it is
+   not a step to cut (the mass does not depend on dt). (CG was not kept: on cut cells the
+   mass's condition number reaches 1e9, 7e8 measured, as nodes see a GIMP corner only, and CG
+   then took 0.1 s per step on 325 GIMPs.)
 3. **Newton** (:class:`DynamicSystem`): Newmark's
    a(du) = (du - dt v_n - dt^2 (1/2 - beta) a_n) / (beta dt^2)
    puts the inertia M a(du) into the residual, r = f_int - f_ext + M a(du), and
@@ -31,8 +33,16 @@ displacement increment du of the step as the unknown:
    Newton then stops at the round-off of the inertial terms (:meth:`DynamicSystem.
    roundoff_squares`).
 4. **GIMP update** (:func:`end_step`): v_new = v_n + dt ((1 - gamma) a_n + gamma a(du)) at the
-   nodes; each GIMP takes the nodal a(du) and v_new interpolated with the step's basis S_vp
-   (as its position takes du).
+   nodes; each GIMP takes v_new and the physical acceleration at the step end interpolated
+   with the step's basis S_vp (as its position takes du).
+
+**Contact** (trapezoidal steps, ``"contact integration"``): the rigid-body contact acts as an
+impulse over the step. Its corner forces f_c (the penalty force at the step's end, or with
+``energy conserving`` the discrete gradient of the penalty energy between the step's start
+and end, :func:`mpmx.contact.penalty.dynamic_normal_force`) enter the residual with the weight
+1 / gamma and are left out of a_n (item 2), so that v_new gains exactly dt M^-1 f_c from them;
+the GIMPs carry the physical acceleration a(du) + (1 - 1 / gamma) M^-1 f_c
+(:func:`contact_impulse_rate`). docs/method.md (Dynamic stages) has the measured energies.
 """
 from __future__ import annotations
 
@@ -63,6 +73,15 @@ class Newmark:
     beta: float
     gamma: float
     dt: float
+    contact: str = "end of step"  # the "contact integration" of the stage
+
+    @property
+    def impulse(self) -> bool:
+        """The contact acts as an impulse over the step (trapezoidal steps: module doc, Contact);
+        with gamma > 1/2 (and beta != 1/4) it is the force at the step's end, carried in the
+        accelerations as every other force (that impulse form, tried, let the damped rule pump
+        velocity into the nodes that a sliver of GIMP volume supports)."""
+        return self.trapezoidal
 
     @property
     def trapezoidal(self) -> bool:
@@ -340,13 +359,14 @@ def dynamic_system(model: "Model", system: "StepSystem", fixed: np.ndarray,
     mass = gimp_mass(model)
     data = mass_values(system, mass)
     solver = MassSolver(system, data, fixed)
-    if newmark.trapezoidal:  # the acceleration of the equation of motion, without the contact
+    if newmark.impulse:  # the acceleration of the equation of motion, without the contact
         b_a = smooth_forces(model, system, t_start, t_end)
     else:  # the GIMPs' accelerations, projected
         b_a = gimp_to_nodes(system, mass[:, None] * st.acceleration)
     v, a = solver.solve([gimp_to_nodes(system, mass[:, None] * st.velocity), b_a])
-    if system.corners is not None and newmark.trapezoidal:  # step-average contact (contact.penalty)
+    if system.corners is not None and newmark.impulse:  # step-average contact (contact.penalty)
         system.corners.dynamic = 1.0 / newmark.gamma
+        system.corners.conserving = newmark.contact == "energy conserving"
     out = DynamicSystem(system, newmark, data, v, a, fixed)
     out.mass_solver = solver
     return out
@@ -387,7 +407,7 @@ def end_step(model: "Model", system: "StepSystem | DynamicSystem", du: np.ndarra
     nm = system.newmark
     a_new = system.acceleration(du)
     v_new = nm.velocity(system.v, system.a, a_new)
-    w = contact_impulse_rate(system, contact) if nm.trapezoidal else None
+    w = contact_impulse_rate(system, contact) if nm.impulse else None
     if w is not None:  # the contact's share of a(du) was weighted 1 / gamma: the physical one
         a_new = a_new + (1.0 - 1.0 / nm.gamma) * w
     if system.mass_solver is not None:

@@ -23,7 +23,7 @@ def step_newmark(model, t_end: float, dt: float) -> Newmark | None:
     if not is_dynamic(model, t_end, dt):
         return None
     stage = model.timeline.stage(t_end - dt)
-    return Newmark(stage.beta, stage.gamma, model.timeline.step(t_end - dt, dt))
+    return Newmark(stage.beta, stage.gamma, model.timeline.step(t_end - dt, dt), stage.contact)
 
 
 def step_system(model, system, fixed: np.ndarray, t_end: float, dt: float):

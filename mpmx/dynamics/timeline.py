@@ -25,6 +25,7 @@ class StageTime:
     steps: int | None  # time steps of a dynamic stage (None: static)
     beta: float
     gamma: float
+    contact: str = "end of step"  # "contact integration" (config.schema NEWMARK_KEYS)
 
     @property
     def duration(self) -> float:
@@ -49,6 +50,7 @@ def stage_times(config: dict) -> tuple[list[StageTime], list[str]]:
     for where, stage in entries:
         kind = _setting(stage, solver, "solve type")
         beta, gamma = _setting(stage, solver, "beta"), _setting(stage, solver, "gamma")
+        contact = _setting(stage, solver, "contact integration") or "end of step"
         if kind != "dynamic":
             own = stage.get("number of increments") if where != "Solver" else None
             if own is None and solver.get("number of increments", 0) is None and \
@@ -73,19 +75,19 @@ def stage_times(config: dict) -> tuple[list[StageTime], list[str]]:
                           f"stable; expected beta >= gamma / 2 = {gamma / 2:g} (beta = (gamma + "
                           f"1/2)^2 / 4 = {(gamma + 0.5) ** 2 / 4:g} damps high frequencies most)")
         if bad or not all(isinstance(x, float) for x in (dt, t_end)):
-            out.append(StageTime(True, t, t, None, beta, gamma))
+            out.append(StageTime(True, t, t, None, beta, gamma, contact))
             continue
         if not t_end > t:
             errors.append(f"{where}.final time: {t_end:g} s is not after the start of the stage "
                           f"({t:g} s, the end of the previous dynamic stage); the final time "
                           "counts from the start of the run")
-            out.append(StageTime(True, t, t, None, beta, gamma))
+            out.append(StageTime(True, t, t, None, beta, gamma, contact))
             continue
         steps = max(1, math.ceil((t_end - t) / dt * (1.0 - 1e-12)))
         if steps > 1_000_000:
             errors.append(f"{where}.dt: {dt:g} s makes {steps} time steps from {t:g} s to "
                           f"{t_end:g} s; expected at most 1000000")
-        out.append(StageTime(True, t, t_end, steps, beta, gamma))
+        out.append(StageTime(True, t, t_end, steps, beta, gamma, contact))
         t = t_end
     return out, errors
 
