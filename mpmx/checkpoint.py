@@ -23,8 +23,9 @@ import numpy as np
 from mpmx.errors import InputError
 from mpmx.points import pack, take, unpack
 
-#: the rigid bodies' pose, rates and torque in each increment record (optional)
-BODY_RECORD = ("rotation", "centre", "torque", "velocity", "angular_velocity")
+#: the rigid bodies' pose, rates, torque and contact force parts in each increment record (optional)
+BODY_RECORD = ("rotation", "centre", "torque", "velocity", "angular_velocity", "normal_force",
+               "friction", "slip_fraction")
 #: a free body's Newmark rates (contact.body_dynamics.BodyMotion), in its order
 BODY_RATES = ("velocity", "acceleration", "angular_velocity", "angular_acceleration")
 FORMAT = 4  # 2: GIMPs carry the accumulated plastic strain; 3: friction forces, forces per body;

@@ -33,6 +33,10 @@ class IncrementRecord:
     torque: np.ndarray | None = None  # (n_bodies, 3) contact torque on each body about it [N m]
     velocity: np.ndarray | None = None  # (n_bodies, 3) [m per unit time]
     angular_velocity: np.ndarray | None = None  # (n_bodies, 3) [rad per unit time]
+    # the contact force's parts on each body (mpmx.output.body_table.normal_and_friction)
+    normal_force: np.ndarray | None = None  # (n_bodies,) sum of the corners' normal forces [N]
+    friction: np.ndarray | None = None  # (n_bodies, 3) sum of their tangential forces [N]
+    slip_fraction: np.ndarray | None = None  # (n_bodies,) share of normal_force on the Coulomb cone
 
     @property
     def iterations(self) -> int:

@@ -251,9 +251,10 @@ def test_free_body_on_2_ranks_is_serial(tmp_path):
     b = (tmp_path / "out2" / "rigid_body.csv").read_text().splitlines()
     rows = np.array([list(map(float, r.split(","))) for r in a[1:]])
     rows2 = np.array([list(map(float, r.split(","))) for r in b[1:]])
-    np.testing.assert_allclose(rows2[:, :-3], rows[:, :-3], rtol=1e-8, atol=1e-9)
+    torque = np.array([c.startswith("torque_") for c in a[0].split(",")])
+    np.testing.assert_allclose(rows2[:, ~torque], rows[:, ~torque], rtol=1e-8, atol=1e-9)
     # the torque about the centroid is zero to the Newton tolerance: W e = 3420 N m times 1e-9
-    np.testing.assert_allclose(rows2[:, -3:], rows[:, -3:], rtol=0, atol=3420 * 1e-9)
+    np.testing.assert_allclose(rows2[:, torque], rows[:, torque], rtol=0, atol=3420 * 1e-9)
 
 
 def test_coupled_tangent_with_inertia_matches_finite_difference(tmp_path):

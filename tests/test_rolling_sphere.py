@@ -13,13 +13,17 @@ that puts the gravity on (a stage's loads ramp over its pseudo-time; K0 needs -z
 Each run's distance at 0.2 s is within 3 % of the rigid-body answer: g t^2 / 2 (sin theta - mu
 cos theta) below the switch, 5 g t^2 sin theta / 14 above it (the two formulas are 8 % apart at
 mu = 0.08 and 0.12, so the 3 % decides which one holds). The switch shows in the spin: R omega
-/ v = 5 mu cos theta / (2 (sin theta - mu cos theta)) while slipping, 1 when rolling.
+/ v = 5 mu cos theta / (2 (sin theta - mu cos theta)) while slipping, 1 when rolling. The
+friction T against the normal force N of the same corners (rigid_body.csv's friction_* and
+normal_force) after the release transient: within 1 % of mu while slipping, every corner on
+the cone; at most mu and on average 2/7 tan theta = 0.1 when rolling.
 About 15 s per case.
 """
 import importlib.util
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,3 +58,18 @@ def test_sphere_slips_or_rolls_the_analytic_distance(tmp_path, mu):
         assert spin > 0.95
     else:
         assert spin == pytest.approx(spin_exact, abs=0.05)
+    # the friction T against the normal force N of the same corners (rigid_body.csv's
+    # friction_* and normal_force), after the release transient: mu N in every step while the
+    # sphere slips, every corner on the cone
+    ratio = rs.friction_ratio(r)
+    late = r["t"] > rs.RELEASE
+    print(f"  |T| / N after {rs.RELEASE} s: {ratio.min():.4f} to {ratio.max():.4f}, mean "
+          f"{ratio.mean():.4f}; share of N slipping {r['slip'][late].min():.3f} to {r['slip'][late].max():.3f}")
+    if regime == "slip" and mu > 0.0:
+        assert np.all(np.abs(ratio / mu - 1.0) < 0.01)
+        assert np.all(r["slip"][late] == 1.0)
+    elif mu == 0.0:
+        assert np.all(ratio == 0.0)
+    else:  # rolling: T = (m g sin theta - the normal forces' slope part) / 3.5, N = W
+        assert np.all(ratio <= mu * (1.0 + 1e-9))
+        assert ratio.mean() == pytest.approx(2.0 * math.tan(THETA) / 7.0, abs=0.01)

@@ -27,6 +27,7 @@ import numpy as np
 
 G = 9.81
 R = 0.1
+RELEASE = 0.02  # [s] the release transient: the tangential springs load (friction_ratio)
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -109,9 +110,38 @@ def run_case(folder: Path, mu: float, theta: float, **kw):
     v = np.array([-h.velocity[0][0] for h in inc])
     w = np.array([h.angular_velocity[0][1] for h in inc])  # rolling toward -x: omega_y < 0
     F = np.array([-h.body_forces[0] for h in inc])  # contact force on the sphere
+    # its parts: N summed over the corners as magnitudes, T the corners' tangential forces (so
+    # F = sum f_N n + T); the F components on the slab's axes also hold the normal forces'
+    # tangential parts (tilted facets), T and N do not (docs/validation.md)
+    N = np.array([h.normal_force[0] for h in inc])
+    T = np.array([h.friction[0] for h in inc])
+    slip = np.array([h.slip_fraction[0] for h in inc])
     iters = np.array([h.iterations for h in inc])
     cuts = sum(h.cuts for h in inc)
-    return dict(t=t, x=x, z=z, v=v, w=w, F=F, iters=iters, cuts=cuts, wall=wall, result=result)
+    return dict(t=t, x=x, z=z, v=v, w=w, F=F, N=N, T=T, slip=slip, iters=iters, cuts=cuts,
+                wall=wall, result=result)
+
+
+def friction_ratio(r: dict, t_start: float = RELEASE):
+    """(n,) |T| / N of the steps of run ``r`` (:func:`run_case`) after ``t_start`` [s], the
+    release transient (the corners' tangential springs load from zero: they stick for the
+    first two or three 4 ms steps): mu while every corner slips, 2/7 tan theta rolling."""
+    late = r["t"] > t_start
+    return np.linalg.norm(r["T"][late], axis=1) / r["N"][late]
+
+
+def apparent_mu(theta: float, t: float, d: float) -> float:
+    """The mu for which the slipping formula gives the distance ``d`` [m] at ``t`` [s] (it
+    holds the release transient's lost impulse twice: docs/validation.md)."""
+    return (math.sin(theta) - 2.0 * d / (G * t**2)) / math.cos(theta)
+
+
+def velocity_mu(theta: float, r: dict, t_start: float = RELEASE) -> float:
+    """The mu for which slipping gives the velocity that run ``r`` gains from ``t_start`` [s] to
+    its end: the friction after the release transient."""
+    t, v = r["t"], r["v"]
+    k = int(np.searchsorted(t, t_start))
+    return (math.sin(theta) - (v[-1] - v[k]) / (G * (t[-1] - t[k]))) / math.cos(theta)
 
 
 if __name__ == "__main__":
@@ -137,7 +167,8 @@ if __name__ == "__main__":
           f"{math.tan(a.theta) / 3.5:.4f}), dt {a.dt}, T {a.T}, dx {a.dx}, gimps {a.gimps}, "
           f"p {a.penalty}, m {a.mass}, gamma {a.gamma}")
     print(f"{'mu':>6} {'regime':>6} {'d mpm':>10} {'d exact':>10} {'err %':>7} "
-          f"{'R w / v':>9} {'N/W':>6} {'iters':>6} {'cuts':>4} {'wall s':>7}")
+          f"{'R w / v':>9} {'N/W':>6} {'T/N':>7} {'(exact)':>7} {'mu(d)':>7} {'mu(v)':>7} {'iters':>6} "
+          f"{'cuts':>4} {'wall s':>7}")
     for mu in a.mu:
         with tempfile.TemporaryDirectory() as tmp:
             r = run_case(Path(tmp), mu, a.theta, dt=a.dt, final_time=a.T, dx=a.dx,
@@ -148,5 +179,7 @@ if __name__ == "__main__":
         W = a.mass * G * math.cos(a.theta)
         print(f"{mu:6.3f} {regime:>6} {r['x'][-1]:10.6f} {float(d_ex):10.6f} "
               f"{100 * (r['x'][-1] / d_ex - 1):7.2f} {ratio:9.3f} "
-              f"{r['F'][-20:, 2].mean() / W:6.3f} {r['iters'].sum():6d} {r['cuts']:4d} {r['wall']:7.1f}",
-              flush=True)
+              f"{r['F'][-20:, 2].mean() / W:6.3f} {friction_ratio(r).mean():7.4f} "
+              f"{mu if regime == 'slip' else 2.0 * math.tan(a.theta) / 7.0:7.4f} "
+              f"{apparent_mu(a.theta, r['t'][-1], r['x'][-1]):7.4f} {velocity_mu(a.theta, r):7.4f} "
+              f"{r['iters'].sum():6d} {r['cuts']:4d} {r['wall']:7.1f}", flush=True)
