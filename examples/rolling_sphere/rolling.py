@@ -10,7 +10,8 @@ a first stage of one ``ramp`` step puts the gravity on (a stage's loads ramp ove
 pseudo-time, and the K0 initial stress refuses a tilted gravity), the second runs
 ``final_time`` in steps of ``dt``. docs/validation.md has the table and what it depends on.
 
-Run ``python examples/rolling_sphere/rolling.py`` for the table (about 15 s per mu).
+Run ``python examples/rolling_sphere/rolling.py`` for the table (about 15 s per mu; ``--parts``:
+what makes the mu that the distance gives differ from mu, :func:`mu_parts`).
 
 Analytic (rigid sphere on a rigid plane, Coulomb mu):
   slipping (tan theta > 3.5 mu): d = g t^2 / 2 (sin theta - mu cos theta)
@@ -136,6 +137,36 @@ def apparent_mu(theta: float, t: float, d: float) -> float:
     return (math.sin(theta) - 2.0 * d / (G * t**2)) / math.cos(theta)
 
 
+def newmark_distance(a: np.ndarray, dt: np.ndarray, beta=0.25, gamma=0.5) -> float:
+    """The distance [m] Newmark's sums give, from rest, for the accelerations ``a`` (n + 1,)
+    [m/s^2] at the ends of the steps ``dt`` (n,) [s] (a[0] at the start)."""
+    x = v = 0.0
+    for k, h in enumerate(dt):
+        x += h * v + h * h * ((0.5 - beta) * a[k] + beta * a[k + 1])
+        v += h * ((1.0 - gamma) * a[k] + gamma * a[k + 1])
+    return x
+
+
+def mu_parts(r: dict, mu: float, theta: float, mass=10.0, beta=0.25, gamma=0.5) -> dict:
+    """How much each part of the contact force on the sphere changes :func:`apparent_mu` of run
+    ``r`` (:func:`run_case`; its steps and the gravity step before them): the friction below
+    mu N (T along the slope against mu N, N the corners' normal forces), the normal forces'
+    part along the slope (the force minus T: facets tilted from the slab) and N against the
+    weight. They add up to apparent_mu - mu (the body's Newmark of the same forces)."""
+    inc = r["result"].increments
+    t = np.r_[0.0, np.asarray(r["result"].dynamics["time"], dtype=float)]
+    F = np.array([-h.body_forces[0] for h in inc])  # on the sphere; down the slope is -x
+    T = np.array([h.friction[0] for h in inc])
+    N = np.array([h.normal_force[0] for h in inc])
+    W = mass * G * math.cos(theta)
+    accelerations = {"friction below mu N": (mu * N - T[:, 0]) / mass,
+                     "normal forces along the slope": -(F[:, 0] - T[:, 0]) / mass,
+                     "N - W": -mu * (N - W) / mass}
+    scale = 0.5 * G * t[-1] ** 2 * math.cos(theta)
+    return {k: -newmark_distance(np.r_[0.0, a], np.diff(t), beta, gamma) / scale
+            for k, a in accelerations.items()}
+
+
 def velocity_mu(theta: float, r: dict, t_start: float = RELEASE) -> float:
     """The mu for which slipping gives the velocity that run ``r`` gains from ``t_start`` [s] to
     its end: the friction after the release transient."""
@@ -161,6 +192,8 @@ if __name__ == "__main__":
     p.add_argument("--mass", type=float, default=10.0)
     p.add_argument("--gamma", type=float, default=0.5)
     p.add_argument("--sphere", type=int, default=5, help="icosphere subdivisions; 0: meshes/sphere.stl")
+    p.add_argument("--tangential", type=float, default=None, help="tangential penalty factor")
+    p.add_argument("--parts", action="store_true", help="the parts of mu(d) - mu (mu_parts)")
     a = p.parse_args()
     beta = (a.gamma + 0.5) ** 2 / 4
     print(f"theta = {a.theta:.4f} rad (tan {math.tan(a.theta):.3f}, switch mu = "
@@ -173,7 +206,8 @@ if __name__ == "__main__":
         with tempfile.TemporaryDirectory() as tmp:
             r = run_case(Path(tmp), mu, a.theta, dt=a.dt, final_time=a.T, dx=a.dx,
                          gimps=a.gimps, penalty=a.penalty, mass=a.mass, gamma=a.gamma,
-                         beta=beta, sphere=a.sphere or None, thick=a.thick, sink0=a.sink0)
+                         beta=beta, sphere=a.sphere or None, thick=a.thick, sink0=a.sink0,
+                         tangential=a.tangential)
         d_ex, regime = analytic(mu, a.theta, r["t"][-1])
         ratio = -R * r["w"][-1] / r["v"][-1] if r["v"][-1] else float("nan")
         W = a.mass * G * math.cos(a.theta)
@@ -183,3 +217,6 @@ if __name__ == "__main__":
               f"{mu if regime == 'slip' else 2.0 * math.tan(a.theta) / 7.0:7.4f} "
               f"{apparent_mu(a.theta, r['t'][-1], r['x'][-1]):7.4f} {velocity_mu(a.theta, r):7.4f} "
               f"{r['iters'].sum():6d} {r['cuts']:4d} {r['wall']:7.1f}", flush=True)
+        if a.parts:
+            print("       " + ", ".join(f"{k} {v:+.5f}" for k, v in
+                                        mu_parts(r, mu, a.theta, a.mass, beta, a.gamma).items()))

@@ -14,8 +14,9 @@ other bodies keep exactly their old columns:
   columns are the contact force on it);
 * ``normal_force`` [N]: N = sum_c f_N,c, the corners' normal penalty forces summed as
   magnitudes, each along its own normal n_c; ``friction_{x,y,z}`` [N]: T = the sum of the
-  corners' tangential forces on the body, each in the tangent plane of its n_c (so that
-  force = -sum_c (f_N,c n_c + f_T,c): the same corners, split the same way); ``slip_fraction``:
+  corners' tangential forces on the body, each in the tangent plane of its n_c (with
+  f_N,c n_c + f_T,c the corner's force on the material, force = -sum_c (f_N,c n_c + f_T,c)
+  and T = -sum_c f_T,c: the same corners, split the same way); ``slip_fraction``:
   the share of N carried by corners on the Coulomb cone (|f_T,c| = mu f_N,c). A body sliding
   with every corner on the cone has |T| = mu N up to the spread of the corners' slip
   directions, whereas the ``force`` columns projected on a plane's normal and tangent also
