@@ -133,6 +133,15 @@ def test_block_slides_with_tangential_reaction_mu_N(sliding):
     assert wall[0] == pytest.approx(-MU * WEIGHT, rel=0.01)  # the wall pushes with mu N
     # during the weight stage nothing pushes sideways: no tangential force
     assert abs(res.increments[1].body_forces[0][0]) < 1e-6 * WEIGHT
+    # the split of the base's force (rigid_body.csv's normal_force, friction_*): on the flat
+    # base each corner's normal is -z, so N is the force's z and T its x and y; every corner
+    # on the cone, |T| = mu N
+    N, T = end.normal_force[0], end.friction[0]
+    print(f"base N {N} N, T {T} N, slipping share {end.slip_fraction[0]}")
+    assert N == pytest.approx(-base[2], rel=1e-9)
+    np.testing.assert_allclose(T[:2], base[:2], rtol=1e-9)
+    assert end.slip_fraction[0] == 1.0
+    assert np.linalg.norm(T) == pytest.approx(MU * N, rel=1e-9)
     # the block slid most of the wall's travel after the wall reached it (0.02 m gap)
     ux = res.state.x[:, 0] - res.state.X0[:, 0]
     assert 0.075 < ux.mean() < 0.085
