@@ -22,6 +22,10 @@ The model, in bytes (:func:`estimate`):
   of the matrix its factor was made from and the GMRES basis; the iterative path its AMG
   hierarchy and Krylov basis. A direct solver whose factor would not fit is never used: the
   iterative path takes its place, and only a run that does not fit even so is refused.
+- **mass** (a run with a ``dynamic`` stage): the consistent mass on the Newton matrix's
+  pattern, as a PETSc matrix and a local copy (2 x the matrix), and its LU factor (a direct
+  solver's fill, :func:`mpmx.solver_model.solver_bytes` of ``mumps``), kept from the step's
+  projection to its GIMP update (:class:`mpmx.dynamics.newmark.MassSolver`).
 - the sum times :data:`MARGIN`.
 
 With ``"adaptivity": "rigid body surface"`` the counts are those of the base cells
@@ -69,10 +73,12 @@ class MemoryEstimate:
     matrix_bytes: float
     solver_bytes: float = 0.0  # the linear solver's own memory (LU factor, AMG, Krylov basis)
     solver: str = ""  # the solver this estimate is for
+    mass_bytes: float = 0.0  # dynamic stages: the mass matrix and its LU factor
 
     @property
     def total_bytes(self) -> float:
-        return MARGIN * (self.state_bytes + self.assembly_bytes + self.matrix_bytes + self.solver_bytes)
+        return MARGIN * (self.state_bytes + self.assembly_bytes + self.matrix_bytes + self.solver_bytes
+                         + self.mass_bytes)
 
 
 def _count(length: float, step: float) -> int:
@@ -104,14 +110,22 @@ def estimate(config: dict[str, Any], available: float | None = None) -> MemoryEs
     assembly = float(min(n_gimps, CHUNK_GIMPS)) * STENCIL_DOFS * STENCIL_DOFS * 8
     matrix = float(nnz) * BYTES_PER_NONZERO
     solver = solver_model.choose(kind, n_dofs, "mumps", None).kind
-    base = state + assembly + matrix
+    mass = 2.0 * matrix + solver_model.solver_bytes("mumps", n_dofs) if _dynamic(config) else 0.0
+    base = state + assembly + matrix + mass
     if (available is not None and solver not in solver_model.ITERATIVE
             and MARGIN * (base + solver_model.solver_bytes(solver, n_dofs)) > available):
         solver = solver_model.iterative_for(kind)  # the solver does the same (LinearSolver)
     return MemoryEstimate(
         cells=cells, n_dofs=n_dofs, n_gimps=n_gimps, state_bytes=state, assembly_bytes=assembly,
         matrix_bytes=matrix, solver_bytes=solver_model.solver_bytes(solver, n_dofs), solver=solver,
+        mass_bytes=mass,
     )
+
+
+def _dynamic(config: dict[str, Any]) -> bool:
+    """Whether a stage of ``config`` (or its Solver) is ``dynamic``."""
+    entries = [config.get("Solver", {})] + [s for s in config.get("Stages") or [] if isinstance(s, dict)]
+    return any(isinstance(e, dict) and e.get("solve type") == "dynamic" for e in entries)
 
 
 def estimate_memory(config: dict[str, Any]) -> int:

@@ -592,6 +592,20 @@ def test_huge_mesh_is_refused_at_once(tmp_path: Path, tutorial: dict) -> None:
     assert not (tmp_path / "output").exists()
 
 
+def test_memory_of_a_dynamic_run_counts_the_mass_and_its_factor(tmp_path: Path, tutorial: dict) -> None:
+    from mpmx import resources
+
+    static = resources.estimate(load_config(write_case(tmp_path, tutorial)))
+    assert static.mass_bytes == 0.0
+    tutorial["Solver"].update({"solve type": "dynamic", "dt": 0.01, "final time": 0.1})
+    tutorial["Solver"].pop("number of increments", None)
+    tutorial["Material"]["layers"][0]["assigned material properties"]["density"] = 1000.0
+    est = resources.estimate(load_config(write_case(tmp_path / "d", tutorial)))
+    # the mass on the matrix's pattern twice (PETSc and local copies) and its LU (81^2 x 10 B)
+    assert est.mass_bytes == 2 * min(81 * 375, 81 * 81) * 16 + 81 * 81 * 10
+    assert est.total_bytes == pytest.approx(static.total_bytes + 1.5 * est.mass_bytes)
+
+
 def test_memory_counts_the_gimps(tmp_path: Path, tutorial: dict) -> None:
     from mpmx import resources
 
