@@ -99,8 +99,8 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
 
     search = [line_search]  # "auto" turns into "on" (within evaluate too)
     growths = 0  # corrections that increased the error
-    if du0 is not None and du0.size != du.getLocalSize():  # the dofs changed (free bodies)
-        du0 = None
+    if comm.allreduce(int(du0 is not None and du0.size != du.getLocalSize())):
+        du0 = None  # the dofs changed (free bodies, an octree refined anew) on some rank
     initial = None if du0 is None else start_from_prediction(du, du0, evaluate, log)
     for it in range(max_iter + 1):
         state, err = evaluate() if it > 0 or initial is None else initial

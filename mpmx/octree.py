@@ -279,36 +279,53 @@ _EDGE_AND_FACE_POINTS = _edge_and_face_points()
 _SAMPLES = np.array(list(product((-1.0, 0.0, 1.0), repeat=3)))
 
 
-def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: int = 1) -> GimpState:
+def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: int = 1,
+                    comm=None) -> GimpState:
     """Split the GIMPs whose domain is wider than the smallest leaf it overlaps (a GIMP entering
     refined cells) in half, axis by axis, until each is at most that leaf over ``per_cell``
     wide; AMPSSIE never merges them back. ``per_cell``: the GIMPs per leaf edge a split leaves
     (a run's `GIMPs per element`: with 1, a GIMP split down to a whole leaf is a one-point rule
     there, whose hourglass modes make the Newton matrix indefinite); a GIMP that is wider than
-    that but not than the leaf (stretched) is left alone, as on the uniform grid. New global
-    ids count up from ``first_gid``. The state moves with the GIMP (see
-    :func:`mpmx.points.halve`), so mass, volume and the stress integral are conserved."""
+    that but not than the leaf (stretched) is left alone, as on the uniform grid. The state
+    moves with the GIMP (see :func:`mpmx.points.halve`), so mass, volume and the stress
+    integral are conserved.
+
+    New global ids count up from ``first_gid``, in each round in the order of the parents'
+    global ids. With ``comm`` (each rank holding a part of the GIMPs) the rounds' axes and the
+    new ids are agreed over the ranks (collective), so that the GIMPs split, and their ids, are
+    those of the serial run whatever the rank count."""
     splitting = np.zeros(state.size, dtype=bool)  # triggered: halve down to leaf / per_cell
     while True:
+        wide = np.zeros((state.size, 3), dtype=bool)
         # only a GIMP wider than the finest leaf over per_cell can need a split
         cand = np.flatnonzero(np.any(2.0 * state.l > tree.h / per_cell * (1.0 + 1e-9), axis=1))
-        if cand.size == 0:
+        if cand.size:
+            # a 3 x 3 x 3 sample of the domain (corners pulled in by round-off: stay inside it)
+            pts = state.x[cand, None, :] + state.l[cand, None, :] * (_SAMPLES[None] * (1.0 - 1e-9))
+            leaf = tree.locate(pts.reshape(-1, 3)).reshape(cand.size, -1)
+            smallest = np.where(leaf >= 0, tree.sizes()[np.maximum(leaf, 0)], np.inf).min(axis=1)
+            splitting[cand] |= np.any(2.0 * state.l[cand] > smallest[:, None] * (1.0 + 1e-9), axis=1)
+            wide[cand] = (2.0 * state.l[cand] > smallest[:, None] / per_cell * (1.0 + 1e-9)) \
+                & splitting[cand][:, None]  # (N, 3)
+        counts = wide.sum(axis=0)
+        if comm is not None and comm.size > 1:
+            counts = comm.allreduce(counts)
+        if not counts.any():
             return state
-        # a 3 x 3 x 3 sample of the domain (corners pulled in by round-off: stay inside it)
-        pts = state.x[cand, None, :] + state.l[cand, None, :] * (_SAMPLES[None] * (1.0 - 1e-9))
-        leaf = tree.locate(pts.reshape(-1, 3)).reshape(cand.size, -1)
-        smallest = np.where(leaf >= 0, tree.sizes()[np.maximum(leaf, 0)], np.inf).min(axis=1)
-        splitting[cand] |= np.any(2.0 * state.l[cand] > smallest[:, None] * (1.0 + 1e-9), axis=1)
-        wide = np.zeros((state.size, 3), dtype=bool)
-        wide[cand] = (2.0 * state.l[cand] > smallest[:, None] / per_cell * (1.0 + 1e-9)) \
-            & splitting[cand][:, None]  # (N, 3)
-        if not wide.any():
-            return state
-        axis = int(np.argmax(wide.sum(axis=0)))
+        axis = int(np.argmax(counts))
         which = wide[:, axis]
-        state = halve(state, which, axis, first_gid)
+        state = halve(state, which, axis, first_gid, _new_gids(state.gid[which], first_gid, comm))
         splitting = np.concatenate([splitting[~which], splitting[which], splitting[which]])
-        first_gid += int(which.sum())
+        first_gid += int(counts[axis])
+
+
+def _new_gids(parents: np.ndarray, first_gid: int, comm=None) -> np.ndarray:
+    """(k,) the ids of the second children of the GIMPs ``parents`` (k,) (their global ids):
+    ``first_gid`` plus the place of each among the parents of every rank, in id order."""
+    every = parents
+    if comm is not None and comm.size > 1:
+        every = np.concatenate(comm.allgather(np.asarray(parents, dtype=np.int64)))
+    return first_gid + np.searchsorted(np.sort(every), parents).astype(np.int64)
 
 
 def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pieces: bool = False,

@@ -1,5 +1,6 @@
 """The octree background mesh in a run (issue 14): the model, the refinement of every increment,
-the GIMP splitting, and the step setup on the leaves (serial only).
+the GIMP splitting, and the step setup on the leaves, on one rank or several
+(:mod:`mpmx.octree_parallel`: every rank builds the same tree; the rows and the GIMPs are split).
 
 ``"Mesh": {"adaptivity": ...}``:
 
@@ -24,12 +25,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpmx.errors import InputError, StepFailure
+from mpmx.errors import StepFailure, collective
 from mpmx.grid import StructuredGrid
 from mpmx.octree import Octree, gimp_basis, split_to_leaves
+from mpmx.octree_parallel import GimpSlabs, localise, owned, summed
 from mpmx.octree_system import (OctreeMesh, OctreeStepSystem, corners_on_leaves,
                                 ghost_face_entries, reduce_stencils)
-from mpmx.points import GimpState
+from mpmx.points import GimpState, take
 
 #: most levels below the base cells
 MAX_LEVELS = 10
@@ -43,6 +45,7 @@ class OctreeRun:
     base: Octree  # the base cells (level 0 leaves)
     buffer: float  # [m] refined around the bodies' surfaces as well
     next_gid: int  # the global id of the next GIMP a split makes
+    slabs: GimpSlabs  # which rank holds a GIMP
     per_cell: int = 2  # GIMPs per leaf edge that splitting keeps (`GIMPs per element`)
     mesh: OctreeMesh | None = None  # the current step's leaves
     solver: object = None  # the run's LinearSolver (its rigid modes follow the mesh)
@@ -51,14 +54,19 @@ class OctreeRun:
 
 class OctreeBackground:
     """The attributes of :class:`mpmx.fem.Background` that the load-step loop reads, for the
-    current octree mesh (serial)."""
+    current octree mesh; :meth:`gimp_owner` for :func:`mpmx.simulation.migrate`."""
 
-    def __init__(self, comm, grid: StructuredGrid):
+    def __init__(self, comm, grid: StructuredGrid, slabs: GimpSlabs):
         self.comm = comm
         self.grid = grid  # the finest lattice
+        self.slabs = slabs
         self.setup_time = 0.0
         self.cell_owner = None
         self.mesh: OctreeMesh | None = None
+
+    def gimp_owner(self, x: np.ndarray) -> np.ndarray:
+        """(n,) the rank that holds the GIMPs centred at ``x`` (n, 3)."""
+        return self.slabs.owner(x)
 
     def use(self, mesh: OctreeMesh) -> None:
         self.mesh = mesh
@@ -203,10 +211,6 @@ def build_octree_model(config: dict, comm):
     from mpmx.loading import load_path
     from mpmx.model import Model, friction_histories, initial_stress, layered_materials, rigid_bodies_of
 
-    if comm.size > 1:
-        raise InputError(f"Mesh.adaptivity: the octree mesh ({config['Mesh']['adaptivity']!r}) runs "
-                         f"in serial only; this run has {comm.size} ranks (run it without mpirun, "
-                         "or with \"adaptivity\": \"none\")")
     kind, base_h, levels = octree_settings(config)
     mesh_cfg = config["Mesh"]
     origin = np.array([mesh_cfg[f"domain origin {a}"] for a in "xyz"], dtype=float)
@@ -224,15 +228,17 @@ def build_octree_model(config: dict, comm):
     path = load_path(config, blocks)
     for body, b in zip(bodies, path.body_translation(0.0)):
         body.move_to(b)
+    slabs = GimpSlabs.of_box(g_origin, g_extent, comm)
     run = OctreeRun(kind=kind, base=base, buffer=float(mesh_cfg.get("refinement buffer", 0.0)), next_gid=0,
-                    per_cell=per)
+                    slabs=slabs, per_cell=per)
     tree = _refine_partial(step_tree(run, bodies), g_origin, g_origin + g_extent)
-    state = gimps_on_leaves(tree, g_origin, g_extent, base.h, per)
+    state = gimps_on_leaves(tree, g_origin, g_extent, base.h, per)  # every rank: all of them
     run.next_gid = state.size
+    state = slabs.own(state, comm.rank)
 
     materials, density, gravity = layered_materials(config, state, top)
     initial_stress(config, state, materials, density, gravity, top, comm)
-    background = OctreeBackground(comm, grid)
+    background = OctreeBackground(comm, grid, slabs)
     background.use(OctreeMesh(tree, comm))
     friction = friction_histories(bodies)
     model = Model(config=config, grid=grid, background=background, state=state, materials=materials,
@@ -275,10 +281,9 @@ class LeafLocation:
     n_isolated: int
 
 
-def locate_on_leaves(model, mesh: OctreeMesh | None = None) -> LeafLocation:
-    """Stage 1 on the leaves: the reduced GIMP basis, active and cut leaves, fill fractions and
-    the isolated GIMPs (sharing no leaf with another GIMP)."""
-    mesh = mesh or model.octree.mesh
+def _leaf_pieces(model, mesh: OctreeMesh):
+    """:func:`mpmx.octree.gimp_basis` (with pieces) of this rank's GIMPs; StepFailure when a
+    GIMP domain has left the mesh."""
     st, tree = model.state, mesh.tree
     top = tree.origin + tree.n * tree.base_h
     gone = np.any((st.x - 0.75 * st.l < tree.origin) | (st.x + 0.75 * st.l > top), axis=1)
@@ -286,51 +291,82 @@ def locate_on_leaves(model, mesh: OctreeMesh | None = None) -> LeafLocation:
         raise StepFailure(f"{int(gone.sum())} GIMP domain(s) left the background mesh "
                           f"(first id {int(st.gid[gone][0])})")
     try:
-        nodes, S, G, leaf, w = gimp_basis(tree, mesh.conn, st.x, st.l, pieces=True)
+        return gimp_basis(tree, mesh.conn, st.x, st.l, pieces=True)
     except ValueError as exc:
         raise StepFailure(str(exc)) from None
+
+
+def locate_on_leaves(model, mesh: OctreeMesh | None = None) -> LeafLocation:
+    """Stage 1 on the leaves: the reduced basis of this rank's GIMPs; active and cut leaves,
+    fill fractions and the isolated GIMPs (sharing no leaf with another GIMP) of all ranks
+    (collective)."""
+    mesh = mesh or model.octree.mesh
+    st, tree, comm = model.state, mesh.tree, mesh.comm
+    nodes, S, G, leaf, w = collective(comm, _leaf_pieces, model, mesh)
     has = w > 0.0
-    fill = np.bincount(leaf[has], weights=(w * st.v[:, None])[has], minlength=tree.num_leaves)
+    fill = summed(comm, np.bincount(leaf[has], weights=(w * st.v[:, None])[has], minlength=tree.num_leaves))
     fill /= tree.sizes() ** 3
-    pairs = np.unique(leaf[has] * st.size + np.nonzero(has)[0])  # distinct (leaf, GIMP)
-    per_leaf = np.bincount(pairs // st.size, minlength=tree.num_leaves)
+    n = max(st.size, 1)
+    pairs = np.unique(leaf[has] * n + np.nonzero(has)[0])  # distinct (leaf, GIMP)
+    per_leaf = summed(comm, np.bincount(pairs // n, minlength=tree.num_leaves))
     shared = np.zeros(st.size, dtype=bool)
-    np.logical_or.at(shared, pairs % st.size, per_leaf[pairs // st.size] > 1)
+    np.logical_or.at(shared, pairs % n, per_leaf[pairs // n] > 1)
     active = fill > 0.0
     return LeafLocation(basis=reduce_stencils(mesh, nodes, S, G, w), active=active,
                         cut=active & (fill < model.ghost_fill), fill=fill,
-                        n_isolated=int((~shared).sum()))
+                        n_isolated=int(summed(comm, int((~shared).sum()))))
+
+
+def leaf_fill(model) -> np.ndarray:
+    """(m,) fill fraction of the current leaves by the GIMPs of every rank (collective); zero
+    when a GIMP left the mesh in the last update (the next step says so)."""
+    try:
+        return locate_on_leaves(model).fill
+    except StepFailure:
+        return np.zeros(model.octree.mesh.tree.num_leaves)
+
+
+def _split(model, tree: Octree) -> int:
+    """Split the GIMPs that entered smaller leaves (every rank its own; the ids as in serial),
+    kept sorted by global id; returns how many the splits made (collective)."""
+    run, comm = model.octree, model.background.comm
+    before = int(summed(comm, model.state.size))
+    model.state = split_to_leaves(tree, model.state, run.next_gid, run.per_cell, comm)
+    made = int(summed(comm, model.state.size)) - before
+    run.next_gid += made
+    if made:
+        model.state = take(model.state, np.argsort(model.state.gid, kind="stable"))
+        model.eig_hint = None  # the GIMPs are reordered
+    return made
 
 
 def setup_octree_step(model, t_end: float, dt: float, log):
     """:func:`mpmx.simulation.setup_step` on the octree: refine around the bodies at ``t_end``,
-    split the GIMPs that entered smaller leaves, then the step's system on the leaves."""
+    split the GIMPs that entered smaller leaves, then this rank's share of the step's system
+    on the leaves (collective)."""
     from mpmx.rigid_modes import owned_modes
     from mpmx.simulation import StepSetup, contact_search
 
-    run, timer = model.octree, model.timer
+    run, timer, comm = model.octree, model.timer, model.background.comm
     with timer("octree"):
         for body, b in zip(model.bodies, model.path.body_translation(t_end)):
             body.move_to(b)
         tree = step_tree(run, model.bodies)
-        before = model.state.size
-        model.state = split_to_leaves(tree, model.state, run.next_gid, run.per_cell)
-        run.next_gid += model.state.size - before
-        if model.state.size != before:
-            model.eig_hint = None  # the split GIMPs go to the end of the arrays
-        mesh = OctreeMesh(tree, model.background.comm)
+        made = _split(model, tree)
+        mesh = OctreeMesh(tree, comm)
         run.mesh = mesh
         model.background.use(mesh)
     with timer("locate"):
         loc = locate_on_leaves(model, mesh)
     log.isolated(loc.n_isolated)
     sizes = np.bincount(tree.levels, minlength=tree.max_level + 1)
+    count = int(summed(comm, model.state.size))
     log.line(f"octree: {tree.num_leaves} leaves (by level {'/'.join(map(str, sizes))}), "
-             f"{mesh.num_blocks} nodes, {mesh.num_dofs} dofs, {model.state.size} GIMPs"
-             + (f" ({model.state.size - before} from splits)" if model.state.size != before else ""))
-    run.history.append((tree.num_leaves, mesh.num_blocks, model.state.size))
+             f"{mesh.num_blocks} nodes, {mesh.num_dofs} dofs, {count} GIMPs"
+             + (f" ({made} from splits)" if made else ""))
+    run.history.append((tree.num_leaves, mesh.num_blocks, count))
     with timer("contact"):
-        corners = corners_on_leaves(mesh, contact_search(model, t_end, dt))
+        corners = collective(comm, corners_on_leaves, mesh, contact_search(model, t_end, dt))
     log.contact_search()
     ghost = None
     with timer("ghost"):
@@ -341,13 +377,16 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     if np.any(model.gravity != 0.0):
         mass = model.density[model.state.material] * model.state.v0
         body_force = model.path.gravity_factor(t_end) * mass[:, None] * model.gravity[None, :]
-    system = OctreeStepSystem(model.state, model.materials, mesh, loc.basis, ghost, corners,
-                              model.bodies, timer=timer, body_force=body_force, eig_hint=model.eig_hint)
-    log.contact_sparse()
     supported = np.zeros(mesh.num_blocks, dtype=bool)
     for g in loc.basis.groups:
         supported[g.stencils.ravel()] = True
-    fixed = fixed_dofs(model.config.get("Boundary conditions", {}), mesh, supported)
+    supported = summed(comm, supported)
+    touched, basis, corners, ghost = localise(mesh, loc.basis, corners, ghost)
+    system = OctreeStepSystem(model.state, model.materials, mesh, basis, ghost, corners,
+                              model.bodies, timer=timer, body_force=body_force, eig_hint=model.eig_hint,
+                              touched=touched)
+    log.contact_sparse()
+    fixed = owned(fixed_dofs(model.config.get("Boundary conditions", {}), mesh, supported), mesh)
     if run.solver is not None:
         run.solver.modes = owned_modes(model.background)
         run.solver.resize(mesh.num_dofs)  # a KSP cannot change its size: the mesh changed
@@ -356,18 +395,15 @@ def setup_octree_step(model, t_end: float, dt: float, log):
 
 
 # ---------------------------------------------------------------------------------------- output
-def write_leaves(path, model, du) -> None:
+def write_leaves(path, model, du, fill: np.ndarray) -> None:
     """``Octree_<n>.vtu``: the current leaves (hexahedra) with cell fields ``Sim active``
-    (1 where GIMPs are), ``fill fraction``, ``level`` (0 = base cells) and ``cell size`` [m],
-    and the nodal ``displacement`` of the converged increment (T du_hat; zero at n = 0)."""
+    (1 where GIMPs are), ``fill fraction`` (``fill`` (m,), :func:`leaf_fill`), ``level``
+    (0 = base cells) and ``cell size`` [m], and the nodal ``displacement`` of the converged
+    increment (T du_hat, ``du`` the global free dofs; zero at n = 0). Rank 0 writes it."""
     from mpmx.output.vtk import write_background_mesh
 
     mesh = model.octree.mesh
     tree = mesh.tree
-    try:
-        fill = locate_on_leaves(model, mesh).fill
-    except StepFailure:  # a GIMP left the mesh in the last update: the next step says so
-        fill = np.zeros(tree.num_leaves)
     nodal = np.zeros((len(mesh.lattice), 3)) if du is None else mesh.T @ np.asarray(du).reshape(-1, 3)
     write_background_mesh(path, tree.node_coordinates(mesh.lattice), mesh.conn,
                           cell_data={"Sim active": (fill > 0.0).astype(np.int32), "fill fraction": fill,

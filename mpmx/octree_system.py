@@ -1,4 +1,4 @@
-"""The Newton system of one load step on an octree background mesh (issue 14), serial.
+"""The Newton system of one load step on an octree background mesh (issue 14).
 
 Unknowns: the nodal increments du_hat of the *free* (not hanging) octree nodes; the nodal
 values of every leaf corner are u = T u_hat (:meth:`mpmx.octree.Octree.constraints`). The
@@ -34,6 +34,7 @@ from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid
 from mpmx.octree import CORNERS, Octree
 from mpmx.octree_ghost import ghost_face_entries, leaf_faces  # noqa: F401 (re-exported)
+from mpmx.octree_parallel import block_range
 from mpmx.points import GimpState
 from mpmx.tensor import det_inv3
 from mpmx.timing import Timer
@@ -79,7 +80,8 @@ class OctreeMesh:
 
     @property
     def block_range(self) -> tuple[int, int]:
-        return (0, self.num_blocks)
+        """The free nodes this rank owns (:func:`mpmx.octree_parallel.block_range`)."""
+        return block_range(self.num_blocks, self.comm)
 
     def free_coordinates(self) -> np.ndarray:
         """(f, 3) coordinates [m] of the free nodes."""
@@ -263,21 +265,24 @@ def reduce_stencils(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.nd
 
 # ---------------------------------------------------------------------------------------- system
 class OctreeStepSystem:
-    """r and K of one load step on the octree (serial); see the module docstring."""
+    """This rank's share of r and K of one load step on the octree; see the module docstring.
+    ``touched`` (t,): the free nodes of the local numbering that ``basis``, ``ghost`` and
+    ``corners`` use (:func:`mpmx.octree_parallel.localise`; default: all, serial)."""
 
     def __init__(self, state: GimpState, materials, mesh: OctreeMesh, basis: OctreeBasis,
                  ghost: sp.csr_matrix | None, corners: ContactCorners | None, bodies: list,
                  timer: Timer | None = None, body_force: np.ndarray | None = None,
-                 eig_hint: np.ndarray | None = None, compiled: bool | None = None):
+                 eig_hint: np.ndarray | None = None, compiled: bool | None = None,
+                 touched: np.ndarray | None = None):
         self.state, self.materials, self.bg, self.basis = state, materials, mesh, basis
         self.ghost = ghost
         self.corners = corners if corners is not None and corners.size else None
         self.bodies = list(bodies or [])
         self.timer = timer or Timer()
         self.eig_hint = eig_hint if eig_hint is not None and eig_hint.shape == (state.size, 3, 3) else None
-        self.num_blocks = mesh.num_blocks
+        self.touched_blocks = np.arange(mesh.num_blocks, dtype=np.int64) if touched is None else touched
+        self.num_blocks = int(self.touched_blocks.size)
         self.num_dofs = 3 * self.num_blocks
-        self.touched_blocks = np.arange(self.num_blocks, dtype=np.int64)
         self.local_block = np.concatenate([g.stencils.ravel() for g in basis.groups] or
                                           [np.zeros(0, dtype=np.int64)]).astype(np.int64)
         self._use_compiled = compiled

@@ -93,14 +93,16 @@ def unpack(buf: np.ndarray) -> GimpState:
     return GimpState(**out)
 
 
-def halve(state: GimpState, which: np.ndarray, axis: int, first_gid: int) -> GimpState:
+def halve(state: GimpState, which: np.ndarray, axis: int, first_gid: int,
+          new_gids: np.ndarray | None = None) -> GimpState:
     """``state`` with the GIMPs ``which`` (N,) bool split in two along ``axis``: each child has
     half the domain (current and initial), half the volume (current and initial, so half the
     mass) and the parent's F, b_e, sigma, plastic strain and material; the children's centres
     are x -/+ l_axis / 2 e_axis, their initial centres X0 + F^-1 (x_child - x) (the GIMP
     deforms affinely). The first child keeps the parent's global id, the second gets
-    ``first_gid``, ``first_gid + 1``, ... in the order of the parents. Mass, volume, the first
-    moment of volume and the stress integral sum v sigma are conserved exactly."""
+    ``first_gid``, ``first_gid + 1``, ... in the order of the parents (or ``new_gids`` (k,),
+    one per parent, when given). Mass, volume, the first moment of volume and the stress
+    integral sum v sigma are conserved exactly."""
     idx = np.flatnonzero(which)
     if idx.size == 0:
         return state
@@ -115,7 +117,8 @@ def halve(state: GimpState, which: np.ndarray, axis: int, first_gid: int) -> Gim
     kids.l0[:, axis] *= 0.5
     kids.v = 0.5 * kids.v
     kids.v0 = 0.5 * kids.v0
-    kids.gid = np.concatenate([state.gid[idx], first_gid + np.arange(k, dtype=np.int64)])
+    second = first_gid + np.arange(k, dtype=np.int64) if new_gids is None else np.asarray(new_gids, np.int64)
+    kids.gid = np.concatenate([state.gid[idx], second])
     keep = take(state, np.flatnonzero(~which))
     return GimpState(**{f.name: np.concatenate([getattr(keep, f.name), getattr(kids, f.name)])
                         for f in fields(state)})

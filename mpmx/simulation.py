@@ -224,7 +224,10 @@ def migrate(model: Model) -> None:
     if comm.size == 1:
         return
     st, grid = model.state, model.grid
-    dest = model.background.cell_owner[grid.cell_id(grid.locate(st.x)[0])]
+    if model.octree is not None:  # slabs of the GIMP box (mpmx.octree_parallel.GimpSlabs)
+        dest = model.background.gimp_owner(st.x)
+    else:
+        dest = model.background.cell_owner[grid.cell_id(grid.locate(st.x)[0])]
     order = np.argsort(dest, kind="stable")
     send = pack(st)[order]
     counts = np.bincount(dest, minlength=comm.size)

@@ -1,7 +1,7 @@
 """Runs on the octree mesh (Mesh.adaptivity, mpmx/octree_model.py): the uniform octree gives the
 uniform path's tutorial row, the tutorial refined at the contact face gives the Hencky stress,
 the refinement follows a sphere and stays 2:1 balanced, GIMPs entering smaller leaves are split
-conserving volume and mass, the Octree_<n>.vtu leaves and the log, and the input checks."""
+conserving volume and mass, the Octree_<n>.vtu leaves and the log, the input checks, and mpirun."""
 import json
 import os
 import shutil
@@ -183,15 +183,22 @@ def test_octree_input_errors(tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="no mpirun")
-def test_mpirun_with_an_octree_is_refused(tmp_path):
-    inp = write_input(tmp_path, lambda d: d["Mesh"].update({"adaptivity": "uniform"}))
+def test_mpirun_with_an_octree_runs(tmp_path):
+    """``mpmx run`` under mpirun with an octree (once refused): it runs, and rank 0 alone logs
+    the leaves and dofs (tests/test_octree_parallel.py compares the answers)."""
+    def edit(d):
+        d["Mesh"].update({"adaptivity": "rigid body surface", "dx refined": 0.2, "base element size": 0.4})
+        d["Solver"]["number of increments"] = 2
+        d["Rigid body"]["prescribed displacement z"] = -0.02
+        d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    inp = write_input(tmp_path, edit)
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1")
     proc = subprocess.run([shutil.which("mpirun"), "-n", "2", "--oversubscribe", sys.executable, "-m",
-                           "mpmx", "run", str(inp), "--quiet"], capture_output=True, text=True,
-                          timeout=300, env=env)
-    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert "Mesh.adaptivity: the octree mesh ('uniform') runs in serial only" in proc.stderr
+                           "mpmx", "run", str(inp)], capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("octree:")]
+    assert lines == ["octree: 36 leaves (by level 4/32), 68 nodes, 204 dofs, 288 GIMPs"] * 2
     assert "Traceback" not in proc.stderr
 
 

@@ -105,6 +105,10 @@ class OutputWriter:
                 tri_force.append(model.background.comm.allreduce(local))
         octree = getattr(model, "octree", None)
         fill = global_fill(comm, model.grid, model.state) if self.vtu and octree is None else None
+        if self.vtu and octree is not None:  # the leaves' fill by the GIMPs of every rank
+            from mpmx.octree_model import leaf_fill
+
+            fill = leaf_fill(model)
         if model.background.comm.rank != 0:
             return
         log.storage_start()
@@ -120,7 +124,7 @@ class OutputWriter:
             from mpmx.octree_model import write_leaves
 
             path = self._record("Octree", n, time, ".vtu")
-            write_leaves(path, model, du)
+            write_leaves(path, model, du, fill)
             self._series_for("Octree").add(time, path)
         if self.vtu and octree is None:
             points, cells = self._mesh

@@ -1,0 +1,100 @@
+"""The octree mesh under mpirun (issue 14, mpmx/octree_parallel.py): serial and 2 / 3 ranks give
+the same answer, with refinement and GIMP splitting during the run, and on the uniform octree."""
+import json
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+import trimesh
+
+from conftest import write_input
+from test_parallel import MPIRUN, larger_variant, run_ranks
+
+pytestmark = pytest.mark.skipif(MPIRUN is None, reason="no mpirun")
+
+#: relative agreement asked of N ranks against 1 (issue 14)
+RTOL = 1e-8
+#: round-off of a Newton error |r| / |f| between rank counts
+ERROR_FLOOR = 1e-11
+
+
+def pressed_block(folder: Path) -> Path:
+    """A rigid sphere (R = 0.2 m, centred over the middle of the 0.2 m block, so that the contact
+    patch and the refined leaves straddle the ranks' slabs) pressed 20 mm into the block in 3
+    increments, on base cells of 0.1 m refined to 25 mm around the sphere: every increment
+    refines anew and splits GIMPs (756, 639, 405 of them)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    sphere = trimesh.creation.icosphere(3, radius=0.2)
+    sphere.apply_translation([0.1, 0.1, 0.4])
+    sphere.export(folder / "sphere.stl")
+    d = {
+        "Mesh": {"domain size x": 0.3, "domain size y": 0.3, "domain size z": 0.2, "dx refined": 0.025,
+                 "adaptivity": "rigid body surface", "base element size": 0.1},
+        "Initial GIMP distribution": {f"Initial GIMP distribution {a}": 0.2 for a in "xyz"},
+        "Boundary conditions": {"neg x-plane": "roller", "neg y-plane": "roller", "neg z-plane": "roller"},
+        "Material": {"number of layers": 1, "layers": [{"type": "Elastic", "assigned material properties":
+                                                        {"E": 1e6, "nu": 0.3, "density": 1000.0}}]},
+        "Rigid body": {"geometry": str(folder / "sphere.stl"), "placement": "as given",
+                       "prescribed displacement z": -0.02, "normal penalty factor": 50},
+        "Solver": {"solve type": "static", "number of increments": 3},
+        "Output Data": {"vtu data": "yes", "vtk data": "no"},
+    }
+    path = folder / "input_data.json"
+    path.write_text(json.dumps(d))
+    return path
+
+
+def relative(a, b) -> float:
+    """max |a - b| / max |b| over the arrays."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = np.abs(b).max()
+    return float(np.abs(a - b).max() / scale) if scale > 0 else float(np.abs(a - b).max())
+
+
+def assert_same(res, ref):
+    """The same GIMPs (ids, count, volume), summary row, forces, positions and Newton history."""
+    assert res["count"] == ref["count"] and res["gids"] == ref["gids"]
+    assert res["volume"] == pytest.approx(ref["volume"], rel=1e-12)
+    assert relative(res["summary"][1:3], ref["summary"][1:3]) <= RTOL
+    assert relative(res["force"], ref["force"]) <= RTOL
+    assert relative(res["x"], ref["x"]) <= RTOL
+    assert relative(res["szz"], ref["szz"]) <= RTOL
+    assert [len(e) for e in res["errors"]] == [len(e) for e in ref["errors"]]
+    # an error is |r| / |f|: the solves' round-off (other pivots, measured up to 4e-13) is on
+    # that scale, whatever the error
+    for e, f in zip(res["errors"], ref["errors"]):
+        assert np.all(np.abs(np.subtract(e, f)) <= RTOL * np.abs(f) + ERROR_FLOOR), (e, f)
+
+
+def test_refined_run_on_1_2_3_ranks_gives_the_serial_answer(tmp_path):
+    """Refinement around a pressing sphere, GIMPs split every increment on every rank: the split
+    GIMPs get the serial ids, and the forces, stresses, positions, Newton history, the leaves'
+    fill and the nodal displacement in Octree_<n>.vtu (written once) are the serial ones."""
+    res = run_ranks(tmp_path, pressed_block(tmp_path / "input"), (1, 2, 3))
+    assert res[1]["count"] > 1800 and max(res[1]["gids"]) == res[1]["count"] - 1
+    assert res[1]["force"][-1][2] < 0.0
+    for n in (2, 3):
+        assert_same(res[n], res[1])
+    one, three = (meshio.read(tmp_path / f"out{n}" / "Octree_3.vtu") for n in (1, 3))
+    for key in ("fill fraction", "level"):
+        assert relative(three.cell_data[key][0], one.cell_data[key][0]) <= RTOL
+    assert relative(three.point_data["displacement"], one.point_data["displacement"]) <= RTOL
+    fill, size = three.cell_data["fill fraction"][0], three.cell_data["cell size"][0]
+    assert np.sum(fill * size**3) == pytest.approx(res[3]["volume"], rel=1e-12)  # every rank's GIMPs
+    assert len(list((tmp_path / "out3").glob("Octree_*.vtu"))) == 4
+
+
+def test_uniform_octree_on_1_2_3_ranks_gives_the_serial_answer(tmp_path):
+    """``"uniform"``: the 8^3 straddling block of tests/test_parallel.py (cut leaves, ghost faces,
+    lateral expansion) on the octree path."""
+    def edit(d):
+        larger_variant(d)
+        d["Mesh"]["adaptivity"] = "uniform"
+        d["Output Data"] = {"vtu data": "no", "vtk data": "no", "text data": "contact cube"}
+    res = run_ranks(tmp_path, write_input(tmp_path / "input", edit), (1, 2, 3))
+    assert res[1]["count"] == 11 * 9 * 10
+    for n in (2, 3):
+        assert_same(res[n], res[1])
+    rows = (tmp_path / "out3" / "cube_summary.csv").read_text().splitlines()
+    assert len(rows) == 2  # written once, by rank 0
