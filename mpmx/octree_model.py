@@ -14,10 +14,14 @@ the GIMP splitting, and the step setup on the leaves, on one rank or several
   a leaf narrower than its domain is split in 2 along that axis (:func:`mpmx.octree.split_to_leaves`)
   and never merged back.
 
-The hooks into the shared modules are small: :func:`mpmx.model.build_model` calls
+Under mpirun each rank holds a slab of the GIMPs and assembles their share
+(:mod:`mpmx.octree_parallel`); the tree is every rank's. The hooks into the shared modules are
+small: :func:`mpmx.model.build_model` calls
 :func:`build_octree_model`, :func:`mpmx.simulation.setup_step` and
 :func:`mpmx.simulation.locate_points` call :func:`setup_octree_step` and
-:func:`locate_on_leaves`, and the writer calls :func:`write_leaves`.
+:func:`locate_on_leaves`, :func:`mpmx.simulation.migrate` asks
+:meth:`OctreeBackground.gimp_owner`, and the writer calls :func:`leaf_fill` and
+:func:`write_leaves`.
 """
 from __future__ import annotations
 

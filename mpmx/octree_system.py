@@ -19,7 +19,8 @@ AIJ offset of block (u, t) is ``posmap[(c s + u) s + t]``. The numpy path
 The system offers what :func:`mpmx.simulation.newton` and :func:`mpmx.simulation.update_points`
 read from a :class:`mpmx.assembly.StepSystem` (``bg``, ``touched_blocks``, ``evaluate``,
 ``corners``, ``basis.groups`` with ``gimps``, ``S``, ``anchor_node``, ``node_shift``, and
-``local_block``).
+``local_block``). Under mpirun it is a rank's share, on the free nodes it touches
+(:mod:`mpmx.octree_parallel`).
 """
 from __future__ import annotations
 

@@ -528,7 +528,7 @@ CROSS_CHECKS: tuple[str, ...] = (
     "2^k (k = 0 to 10) and each `domain size` a whole number of it; the GIMP box starts a whole "
     "number of GIMP spacings from the mesh origin; `rigid body surface` "
     "needs a rigid body; `F-bar`, a `traction plane` and `checkpoint every` are not available "
-    "on the octree yet, and the run is serial (under mpirun it is refused, exit status 2).",
+    "on the octree yet (it runs under mpirun as on the uniform grid).",
     "A `roller` or `fixed` face that no GIMP reaches holds nothing: the run warns about it, and "
     "refuses it (before any output) when the other constraints then leave a rigid-body mode "
     "(translation or rotation of the whole body) free. A Newton matrix that is singular all the "
