@@ -111,3 +111,31 @@ def residual_fd_error(system, free, du, direction, h, K):
     K = to_scipy(K)
     Kd = K @ direction
     return np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free]), fd, Kd, K
+
+
+def pressed_block(folder: Path, solver: str = "auto") -> Path:
+    """A rigid sphere (R = 0.2 m, centred over the middle of the 0.2 m block, so that the contact
+    patch and the refined leaves straddle the ranks' slabs) pressed 20 mm into the block in 3
+    increments, on base cells of 0.1 m refined to 25 mm around the sphere: every increment
+    refines anew and splits GIMPs (756, 639, 405 of them). ``solver``: the linear solver."""
+    import trimesh
+
+    folder.mkdir(parents=True, exist_ok=True)
+    sphere = trimesh.creation.icosphere(3, radius=0.2)
+    sphere.apply_translation([0.1, 0.1, 0.4])
+    sphere.export(folder / "sphere.stl")
+    d = {
+        "Mesh": {"domain size x": 0.3, "domain size y": 0.3, "domain size z": 0.2, "dx refined": 0.025,
+                 "adaptivity": "rigid body surface", "base element size": 0.1},
+        "Initial GIMP distribution": {f"Initial GIMP distribution {a}": 0.2 for a in "xyz"},
+        "Boundary conditions": {"neg x-plane": "roller", "neg y-plane": "roller", "neg z-plane": "roller"},
+        "Material": {"number of layers": 1, "layers": [{"type": "Elastic", "assigned material properties":
+                                                        {"E": 1e6, "nu": 0.3, "density": 1000.0}}]},
+        "Rigid body": {"geometry": str(folder / "sphere.stl"), "placement": "as given",
+                       "prescribed displacement z": -0.02, "normal penalty factor": 50},
+        "Solver": {"solve type": "static", "number of increments": 3, "linear solver": solver},
+        "Output Data": {"vtu data": "yes", "vtk data": "no"},
+    }
+    path = folder / "input_data.json"
+    path.write_text(json.dumps(d))
+    return path

@@ -16,7 +16,7 @@ import trimesh
 from mpi4py import MPI
 
 import mpmx
-from conftest import TUTORIAL, write_input
+from conftest import TUTORIAL, pressed_block, write_input
 from mpmx.errors import InputError
 
 
@@ -220,3 +220,15 @@ def test_uniform_octree_matches_the_grid_with_friction_stages_and_gravity(tmp_pa
         assert np.abs(f1 - f0).max() < 1e-9 * np.abs(f0).max()
     assert np.array_equal(s0.gid, s1.gid)
     assert np.abs(s1.sigma - s0.sigma).max() < 1e-9 * np.abs(s0.sigma).max()
+
+
+@pytest.mark.parametrize("solver", ["cg-gamg"])
+def test_iterative_and_kept_solvers_follow_the_refined_mesh(tmp_path, solver):
+    """The dofs change with the refinement (561, 561, 726): the solver is made anew for a new size
+    (a reset GAMG kept its old levels: "Cannot change local size of Amat"), and gives MUMPS's
+    forces."""
+    out = {}
+    for kind in ("mumps", solver):
+        res = mpmx.run(pressed_block(tmp_path / kind, kind), output_dir=tmp_path / kind / "out", quiet=True)
+        out[kind] = np.array([rec.contact_force for rec in res.increments])
+    assert np.abs(out[solver] - out["mumps"]).max() <= 1e-8 * np.abs(out["mumps"]).max()

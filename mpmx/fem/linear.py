@@ -441,14 +441,16 @@ class LinearSolver:
 
     def resize(self, num_dofs: int) -> None:
         """Prepare for systems of ``num_dofs`` global dofs (an octree refined anew): when that is
-        not the size of the last one, the KSPs are reset and a kept preconditioner dropped."""
+        not the size of the last one, the KSPs are made anew and a kept preconditioner dropped
+        (a reset KSP keeps GAMG's levels, which refuse the new size)."""
         size = self.ksp.getOperators()[0].getSize()[0]
         if size in (-1, num_dofs):
             return
         self.forget()
-        self.ksp.reset()
+        self.ksp.destroy()
         if self.ksp_residual is not None:
-            self.ksp_residual.reset()
+            self.ksp_residual.destroy()
+        self._configure(self.kind)
 
     def release(self) -> None:
         """Free the kept preconditioner and matrix (the factor is the largest memory of a run)."""
