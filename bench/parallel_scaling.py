@@ -6,7 +6,12 @@ tolerance) under ``mpirun -n 1`` and ``mpirun -n 2``; every phase is timed on ev
 slowest rank is reported, per Newton iteration (material+assembly, contact, solve) and per step
 (locate, pattern, ghost, bcs, update). Prints the table and the speed-ups.
 
+``--adaptivity uniform``: the same cube on the octree path (every leaf at the cell size,
+issue 14); ``--adaptivity "rigid body surface"``: base cells 4x the cell size, refined under
+the plate.
+
 Run: .venv/bin/python bench/parallel_scaling.py [--n 30] [--ranks 1 2] [--solver mumps]
+     [--adaptivity none]
 """
 from __future__ import annotations
 
@@ -21,7 +26,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PER_ITERATION = ["material", "assembly", "contact", "solve"]
-PER_STEP = ["locate", "pattern", "ghost", "bcs", "update"]
+PER_STEP = ["octree", "locate", "pattern", "ghost", "bcs", "update"]
 
 
 def worker(path: str, out: str, solver_kind: str) -> None:
@@ -65,11 +70,18 @@ def worker(path: str, out: str, solver_kind: str) -> None:
         Path(out).write_text(json.dumps(worst))
 
 
-def problem(folder: Path, n: int, solver: str) -> Path:
+def problem(folder: Path, n: int, solver: str, adaptivity: str = "none") -> Path:
     sys.path.insert(0, str(ROOT / "bench"))
     from mpm_vs_fem import problem as cube
 
-    return cube(folder, n, solver)
+    path = cube(folder, n, solver)
+    if adaptivity != "none":  # the octree path (n a multiple of 4 for "rigid body surface")
+        data = json.loads(path.read_text())
+        data["Mesh"]["adaptivity"] = adaptivity
+        if adaptivity == "rigid body surface":
+            data["Mesh"]["base element size"] = 4.0 / n
+        path.write_text(json.dumps(data))
+    return path
 
 
 def main(argv=None) -> None:
@@ -77,6 +89,7 @@ def main(argv=None) -> None:
     ap.add_argument("--n", type=int, default=30)
     ap.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--solver", default="mumps")
+    ap.add_argument("--adaptivity", default="none", choices=["none", "uniform", "rigid body surface"])
     ap.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -85,7 +98,7 @@ def main(argv=None) -> None:
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        path = problem(folder, args.n, args.solver)
+        path = problem(folder, args.n, args.solver, args.adaptivity)
         for r in args.ranks:
             out = folder / f"t{r}.json"
             subprocess.run(["mpirun", "-n", str(r), "--oversubscribe", sys.executable, __file__,
@@ -94,7 +107,8 @@ def main(argv=None) -> None:
             rows[r] = json.loads(out.read_text())
             print(f"  done {r} rank(s)", file=sys.stderr, flush=True)
     base = rows[args.ranks[0]]
-    print(f"contact cube {args.n}^3 cells, {base['gimps']} GIMPs, {base['dofs']} dofs, solver {args.solver}, "
+    mesh = "" if args.adaptivity == "none" else f" (octree, adaptivity {args.adaptivity!r})"
+    print(f"contact cube {args.n}^3 cells{mesh}, {base['gimps']} GIMPs, {base['dofs']} dofs, solver {args.solver}, "
           f"{base['iterations']} Newton iterations")
     print(f"{'phase':<22s}" + "".join(f"{f'{r} rank(s)':>12s}" for r in args.ranks) +
           "".join(f"{f'speed-up {r}':>12s}" for r in args.ranks[1:]))

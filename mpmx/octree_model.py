@@ -243,7 +243,7 @@ def build_octree_model(config: dict, comm):
     materials, density, gravity = layered_materials(config, state, top)
     initial_stress(config, state, materials, density, gravity, top, comm)
     background = OctreeBackground(comm, grid, slabs)
-    background.use(OctreeMesh(tree, comm))
+    background.use(OctreeMesh(tree, comm, slabs))
     friction = friction_histories(bodies)
     model = Model(config=config, grid=grid, background=background, state=state, materials=materials,
                   bodies=bodies, bc_dofs=np.zeros(0, dtype=np.int64),
@@ -357,7 +357,7 @@ def setup_octree_step(model, t_end: float, dt: float, log):
             body.move_to(b)
         tree = step_tree(run, model.bodies)
         made = _split(model, tree)
-        mesh = OctreeMesh(tree, comm)
+        mesh = OctreeMesh(tree, comm, run.slabs)
         run.mesh = mesh
         model.background.use(mesh)
     with timer("locate"):

@@ -35,7 +35,7 @@ from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid
 from mpmx.octree import CORNERS, Octree
 from mpmx.octree_ghost import ghost_face_entries, leaf_faces  # noqa: F401 (re-exported)
-from mpmx.octree_parallel import block_range
+from mpmx.octree_parallel import block_range, slab_order
 from mpmx.points import GimpState
 from mpmx.tensor import det_inv3
 from mpmx.timing import Timer
@@ -53,10 +53,13 @@ class OctreeMesh:
     sparse, u = T u_hat, ``free`` (f,) the free nodes (indices into ``lattice``). Also the
     attributes :func:`mpmx.simulation.newton` reads from a background: ``comm``,
     ``num_blocks`` (= f), ``block_range``, ``block_node`` (finest-lattice node id of each free
-    node) and ``grid`` (the finest lattice as a :class:`StructuredGrid`)."""
+    node) and ``grid`` (the finest lattice as a :class:`StructuredGrid`). With ``slabs``
+    (:class:`mpmx.octree_parallel.GimpSlabs`, several ranks) the free nodes are numbered slab
+    by slab, and each rank owns its slab's (:func:`mpmx.octree_parallel.slab_order`)."""
 
     tree: Octree
     comm: object
+    slabs: object = None
     lattice: np.ndarray = field(init=False)
     conn: np.ndarray = field(init=False)
     T: sp.csr_matrix = field(init=False)
@@ -65,6 +68,9 @@ class OctreeMesh:
     def __post_init__(self) -> None:
         self.lattice, self.conn = self.tree.nodes()
         self.T, self.free = self.tree.constraints(self.lattice)
+        order, self.ranges = slab_order(self.tree.node_coordinates(self.lattice[self.free]), self.slabs)
+        if self.ranges is not None:
+            self.T, self.free = self.T.tocsc()[:, order], self.free[order]
         self.T = self.T.tocsr()
         self.T.sort_indices()
         self.grid = StructuredGrid(origin=np.asarray(self.tree.origin, dtype=float), h=self.tree.h,
@@ -82,7 +88,7 @@ class OctreeMesh:
     @property
     def block_range(self) -> tuple[int, int]:
         """The free nodes this rank owns (:func:`mpmx.octree_parallel.block_range`)."""
-        return block_range(self.num_blocks, self.comm)
+        return block_range(self.num_blocks, self.comm, self.ranges)
 
     def free_coordinates(self) -> np.ndarray:
         """(f, 3) coordinates [m] of the free nodes."""
