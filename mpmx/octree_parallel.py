@@ -4,7 +4,7 @@ Every rank builds the same octree (the same bodies at the same places, the same 
 the same node lattice, constraints T and free-node numbering: the tree is small and
 deterministic. What is split over the ranks:
 
-- **rows**: the free nodes (PETSc's block rows), numbered slab by slab (:func:`slab_order`),
+- **rows**: the free nodes (PETSc's block rows), numbered slab by slab (:func:`free_numbering`),
   each rank owning the nodes in its GIMP slab (:func:`block_range`);
 - **GIMPs**: in slabs of the initial GIMP box along its longer horizontal axis, by the GIMP's
   centre (:class:`GimpSlabs`; the slabs do not follow the leaves, so a rigid body pressing on
@@ -33,7 +33,7 @@ from mpmx.points import GimpState, take
 
 def block_range(num_blocks: int, comm, ranges: np.ndarray | None = None) -> tuple[int, int]:
     """The free nodes [b0, b1) that rank ``comm.rank`` owns: ``ranges`` (size + 1,) the first
-    free node of each rank's (:func:`slab_order`), or else equal contiguous ranges."""
+    free node of each rank's (:func:`free_numbering`), or else equal contiguous ranges."""
     size = 1 if comm is None else comm.size
     rank = 0 if comm is None else comm.rank
     if ranges is not None and len(ranges) == size + 1:
@@ -41,16 +41,22 @@ def block_range(num_blocks: int, comm, ranges: np.ndarray | None = None) -> tupl
     return (rank * num_blocks // size, (rank + 1) * num_blocks // size)
 
 
-def slab_order(x: np.ndarray, slabs: "GimpSlabs | None") -> tuple[np.ndarray, np.ndarray | None]:
-    """The free-node numbering under mpirun: the free nodes at ``x`` (f, 3) [m] ordered by the
-    GIMP slab holding them (:meth:`GimpSlabs.owner`), in their order within a slab, so that a
-    rank owns the rows of its GIMPs' nodes. Returns the order (f,) and the first node of each
-    slab (size + 1,) (the identity and None with one rank)."""
-    if slabs is None or slabs.size == 1:
-        return np.arange(len(x), dtype=np.int64), None
-    slab = slabs.owner(x)
-    ranges = np.concatenate([[0], np.cumsum(np.bincount(slab, minlength=slabs.size))])
-    return np.argsort(slab, kind="stable").astype(np.int64), ranges
+def free_numbering(tree, lattice: np.ndarray, slabs: "GimpSlabs | None"):
+    """T (q, f) CSR with sorted indices, the free nodes (f,) (:meth:`mpmx.octree.Octree.
+    constraints` of the nodes ``lattice`` (q, 3)) and the first free node of each rank's rows
+    (size + 1,) or None. With several ranks the free nodes are ordered by the GIMP slab holding
+    them (:meth:`GimpSlabs.owner`; in lattice order within a slab), so that a rank owns the
+    rows of its GIMPs' nodes; with one rank, in lattice order."""
+    T, free = tree.constraints(lattice)
+    ranges = None
+    if slabs is not None and slabs.size > 1:
+        slab = slabs.owner(tree.node_coordinates(lattice[free]))
+        order = np.argsort(slab, kind="stable")
+        T, free = T.tocsc()[:, order], free[order]
+        ranges = np.concatenate([[0], np.cumsum(np.bincount(slab, minlength=slabs.size))])
+    T = T.tocsr()
+    T.sort_indices()
+    return T, free, ranges
 
 
 def summed(comm, values: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid
 from mpmx.octree import CORNERS, Octree
 from mpmx.octree_ghost import ghost_face_entries, leaf_faces  # noqa: F401 (re-exported)
-from mpmx.octree_parallel import block_range, slab_order
+from mpmx.octree_parallel import block_range, free_numbering
 from mpmx.points import GimpState
 from mpmx.tensor import det_inv3
 from mpmx.timing import Timer
@@ -55,7 +55,7 @@ class OctreeMesh:
     ``num_blocks`` (= f), ``block_range``, ``block_node`` (finest-lattice node id of each free
     node) and ``grid`` (the finest lattice as a :class:`StructuredGrid`). With ``slabs``
     (:class:`mpmx.octree_parallel.GimpSlabs`, several ranks) the free nodes are numbered slab
-    by slab, and each rank owns its slab's (:func:`mpmx.octree_parallel.slab_order`)."""
+    by slab, and each rank owns its slab's (:func:`mpmx.octree_parallel.free_numbering`)."""
 
     tree: Octree
     comm: object
@@ -67,12 +67,7 @@ class OctreeMesh:
 
     def __post_init__(self) -> None:
         self.lattice, self.conn = self.tree.nodes()
-        self.T, self.free = self.tree.constraints(self.lattice)
-        order, self.ranges = slab_order(self.tree.node_coordinates(self.lattice[self.free]), self.slabs)
-        if self.ranges is not None:
-            self.T, self.free = self.T.tocsc()[:, order], self.free[order]
-        self.T = self.T.tocsr()
-        self.T.sort_indices()
+        self.T, self.free, self.ranges = free_numbering(self.tree, self.lattice, self.slabs)
         self.grid = StructuredGrid(origin=np.asarray(self.tree.origin, dtype=float), h=self.tree.h,
                                    n=self.tree.n << self.tree.max_level)
         self.block_node = self.grid.node_id(self.lattice[self.free]).astype(np.int64)
