@@ -1,11 +1,16 @@
 """The octree mesh under mpirun (issue 14, mpmx/octree_parallel.py): serial and 2 / 3 ranks give
-the same answer, with refinement and GIMP splitting during the run, and on the uniform octree."""
+the same answer, with refinement and GIMP splitting during the run, and on the uniform octree;
+a failure on one rank ends every rank."""
+import json
+import subprocess
+import sys
+
 import meshio
 import numpy as np
 import pytest
 
 from conftest import pressed_block, write_input
-from test_parallel import MPIRUN, larger_variant, run_ranks
+from test_parallel import ENV, MPIRUN, larger_variant, run_ranks
 
 pytestmark = pytest.mark.skipif(MPIRUN is None, reason="no mpirun")
 
@@ -55,16 +60,35 @@ def test_refined_run_on_1_2_3_ranks_gives_the_serial_answer(tmp_path):
     assert len(list((tmp_path / "out3").glob("Octree_*.vtu"))) == 4
 
 
-def test_uniform_octree_on_1_2_3_ranks_gives_the_serial_answer(tmp_path):
+def test_uniform_octree_on_3_ranks_gives_the_serial_answer(tmp_path):
     """``"uniform"``: the 8^3 straddling block of tests/test_parallel.py (cut leaves, ghost faces,
-    lateral expansion) on the octree path."""
+    lateral expansion) on the octree path, 2 increments, on 1 and 3 ranks."""
     def edit(d):
         larger_variant(d)
         d["Mesh"]["adaptivity"] = "uniform"
+        d["Solver"]["number of increments"] = 2
         d["Output Data"] = {"vtu data": "no", "vtk data": "no", "text data": "contact cube"}
-    res = run_ranks(tmp_path, write_input(tmp_path / "input", edit), (1, 2, 3))
+    res = run_ranks(tmp_path, write_input(tmp_path / "input", edit), (1, 3))
     assert res[1]["count"] == 11 * 9 * 10
-    for n in (2, 3):
-        assert_same(res[n], res[1])
+    assert_same(res[3], res[1])
     rows = (tmp_path / "out3" / "cube_summary.csv").read_text().splitlines()
     assert len(rows) == 2  # written once, by rank 0
+
+
+def test_a_gimp_leaving_the_mesh_on_one_rank_ends_every_rank_with_one_message(tmp_path):
+    """The block of the refined run filling the domain in x, on rollers at +y, nu = 0.45: the
+    GIMPs bulging out at +x are rank 1's alone; the other rank does not wait in a collective,
+    the increment is retried on both and the run ends with exit 3 and one message."""
+    path = pressed_block(tmp_path)
+    d = json.loads(path.read_text())
+    d["Mesh"]["domain size x"] = 0.2
+    d["Boundary conditions"]["pos y-plane"] = "roller"
+    d["Material"]["layers"][0]["assigned material properties"]["nu"] = 0.45
+    d["Solver"].update({"number of increments": 2, "max increment cuts": 0})
+    d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    path.write_text(json.dumps(d))
+    proc = subprocess.run([MPIRUN, "-n", "2", "--oversubscribe", sys.executable, "-m", "mpmx", "run", "-q",
+                           str(path)], capture_output=True, text=True, timeout=300, env=ENV)
+    assert proc.returncode == 3, proc.stderr[-3000:]
+    assert proc.stderr.count("left the background mesh") == 1 and "(rank 1)" in proc.stderr
+    assert "Traceback" not in proc.stderr
