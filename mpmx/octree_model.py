@@ -358,6 +358,8 @@ def setup_octree_step(model, t_end: float, dt: float, log):
         tree = step_tree(run, model.bodies)
         made = _split(model, tree)
         mesh = OctreeMesh(tree, comm, run.slabs)
+        if run.mesh is not None and not np.array_equal(run.mesh.block_node, mesh.block_node):
+            model.last_increment = None  # the predictor's increment is on other nodes
         run.mesh = mesh
         model.background.use(mesh)
     with timer("locate"):
