@@ -313,8 +313,7 @@ def locate_on_leaves(model, mesh: OctreeMesh | None = None) -> LeafLocation:
     n = max(st.size, 1)
     pairs = np.unique(leaf[has] * n + np.nonzero(has)[0])  # distinct (leaf, GIMP)
     per_leaf = summed(comm, np.bincount(pairs // n, minlength=tree.num_leaves))
-    shared = np.zeros(st.size, dtype=bool)
-    np.logical_or.at(shared, pairs % n, per_leaf[pairs // n] > 1)
+    shared = np.bincount(pairs % n, weights=per_leaf[pairs // n] > 1, minlength=st.size)[:st.size] > 0
     active = fill > 0.0
     return LeafLocation(basis=reduce_stencils(mesh, nodes, S, G, w), active=active,
                         cut=active & (fill < model.ghost_fill), fill=fill,
