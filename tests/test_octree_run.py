@@ -1,7 +1,7 @@
 """Runs on the octree mesh (Mesh.adaptivity, mpmx/octree_model.py): the uniform octree gives the
 uniform path's tutorial row, the tutorial refined at the contact face gives the Hencky stress,
 the refinement follows a sphere and stays 2:1 balanced, GIMPs entering smaller leaves are split
-conserving volume and mass, the Octree_<n>.vtu leaves and the log, and the input checks."""
+conserving volume and mass, the Octree_<n>.vtu leaves and the log, the input checks, and mpirun."""
 import json
 import os
 import shutil
@@ -16,7 +16,7 @@ import trimesh
 from mpi4py import MPI
 
 import mpmx
-from conftest import TUTORIAL, write_input
+from conftest import TUTORIAL, pressed_block, write_input
 from mpmx.errors import InputError
 
 
@@ -183,15 +183,22 @@ def test_octree_input_errors(tmp_path):
 
 
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="no mpirun")
-def test_mpirun_with_an_octree_is_refused(tmp_path):
-    inp = write_input(tmp_path, lambda d: d["Mesh"].update({"adaptivity": "uniform"}))
+def test_mpirun_with_an_octree_runs(tmp_path):
+    """``mpmx run`` under mpirun with an octree (once refused): it runs, and rank 0 alone logs
+    the leaves and dofs (tests/test_octree_parallel.py compares the answers)."""
+    def edit(d):
+        d["Mesh"].update({"adaptivity": "rigid body surface", "dx refined": 0.2, "base element size": 0.4})
+        d["Solver"]["number of increments"] = 2
+        d["Rigid body"]["prescribed displacement z"] = -0.02
+        d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    inp = write_input(tmp_path, edit)
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1")
     proc = subprocess.run([shutil.which("mpirun"), "-n", "2", "--oversubscribe", sys.executable, "-m",
-                           "mpmx", "run", str(inp), "--quiet"], capture_output=True, text=True,
-                          timeout=300, env=env)
-    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert "Mesh.adaptivity: the octree mesh ('uniform') runs in serial only" in proc.stderr
+                           "mpmx", "run", str(inp)], capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("octree:")]
+    assert lines == ["octree: 36 leaves (by level 4/32), 68 nodes, 204 dofs, 288 GIMPs"] * 2
     assert "Traceback" not in proc.stderr
 
 
@@ -213,3 +220,15 @@ def test_uniform_octree_matches_the_grid_with_friction_stages_and_gravity(tmp_pa
         assert np.abs(f1 - f0).max() < 1e-9 * np.abs(f0).max()
     assert np.array_equal(s0.gid, s1.gid)
     assert np.abs(s1.sigma - s0.sigma).max() < 1e-9 * np.abs(s0.sigma).max()
+
+
+@pytest.mark.parametrize("solver", ["cg-gamg"])
+def test_iterative_and_kept_solvers_follow_the_refined_mesh(tmp_path, solver):
+    """The dofs change with the refinement (561, 561, 726): the solver is made anew for a new size
+    (a reset GAMG kept its old levels: "Cannot change local size of Amat"), and gives MUMPS's
+    forces."""
+    out = {}
+    for kind in ("mumps", solver):
+        res = mpmx.run(pressed_block(tmp_path / kind, kind), output_dir=tmp_path / kind / "out", quiet=True)
+        out[kind] = np.array([rec.contact_force for rec in res.increments])
+    assert np.abs(out[solver] - out["mumps"]).max() <= 1e-8 * np.abs(out["mumps"]).max()
