@@ -281,32 +281,31 @@ _SAMPLES = np.array(list(product((-1.0, 0.0, 1.0), repeat=3)))
 
 def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: int = 1,
                     comm=None) -> GimpState:
-    """Split the GIMPs whose domain is wider than the smallest leaf it overlaps (a GIMP entering
-    refined cells) in half, axis by axis, until each is at most that leaf over ``per_cell``
-    wide; AMPSSIE never merges them back. ``per_cell``: the GIMPs per leaf edge a split leaves
-    (a run's `GIMPs per element`: with 1, a GIMP split down to a whole leaf is a one-point rule
-    there, whose hourglass modes make the Newton matrix indefinite); a GIMP that is wider than
-    that but not than the leaf (stretched) is left alone, as on the uniform grid. The state
-    moves with the GIMP (see :func:`mpmx.points.halve`), so mass, volume and the stress
-    integral are conserved.
+    """Split the GIMPs that overlap a leaf smaller than ``per_cell`` times their initial domain
+    (a GIMP entering refined cells) in half, axis by axis, until each initial domain is at most
+    that leaf over ``per_cell`` wide, so that refined leaves hold ``per_cell``^3 GIMPs as the
+    GIMPs born in them do; AMPSSIE never merges them back. ``per_cell``: the run's `GIMPs per
+    element` (with 1 per leaf edge a leaf has a one-point rule, whose hourglass modes make the
+    Newton matrix singular). The initial domain (``l0``), not the current one, decides: a GIMP
+    stretched wider than its leaf over ``per_cell`` is left alone, as on the uniform grid, and
+    one that was born in a coarse leaf of exactly the refined leaf's size is split all the same.
+    The state moves with the GIMP (see :func:`mpmx.points.halve`), so mass, volume and the
+    stress integral are conserved.
 
     New global ids count up from ``first_gid``, in each round in the order of the parents'
     global ids. With ``comm`` (each rank holding a part of the GIMPs) the rounds' axes and the
     new ids are agreed over the ranks (collective), so that the GIMPs split, and their ids, are
     those of the serial run whatever the rank count."""
-    splitting = np.zeros(state.size, dtype=bool)  # triggered: halve down to leaf / per_cell
     while True:
         wide = np.zeros((state.size, 3), dtype=bool)
-        # only a GIMP wider than the finest leaf over per_cell can need a split
-        cand = np.flatnonzero(np.any(2.0 * state.l > tree.h / per_cell * (1.0 + 1e-9), axis=1))
+        # only a GIMP born wider than the finest leaf over per_cell can need a split
+        cand = np.flatnonzero(np.any(2.0 * state.l0 > tree.h / per_cell * (1.0 + 1e-9), axis=1))
         if cand.size:
             # a 3 x 3 x 3 sample of the domain (corners pulled in by round-off: stay inside it)
             pts = state.x[cand, None, :] + state.l[cand, None, :] * (_SAMPLES[None] * (1.0 - 1e-9))
             leaf = tree.locate(pts.reshape(-1, 3)).reshape(cand.size, -1)
             smallest = np.where(leaf >= 0, tree.sizes()[np.maximum(leaf, 0)], np.inf).min(axis=1)
-            splitting[cand] |= np.any(2.0 * state.l[cand] > smallest[:, None] * (1.0 + 1e-9), axis=1)
-            wide[cand] = (2.0 * state.l[cand] > smallest[:, None] / per_cell * (1.0 + 1e-9)) \
-                & splitting[cand][:, None]  # (N, 3)
+            wide[cand] = 2.0 * state.l0[cand] > smallest[:, None] / per_cell * (1.0 + 1e-9)  # (N, 3)
         counts = wide.sum(axis=0)
         if comm is not None and comm.size > 1:
             counts = comm.allreduce(counts)
@@ -315,7 +314,6 @@ def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: in
         axis = int(np.argmax(counts))
         which = wide[:, axis]
         state = halve(state, which, axis, first_gid, _new_gids(state.gid[which], first_gid, comm))
-        splitting = np.concatenate([splitting[~which], splitting[which], splitting[which]])
         first_gid += int(counts[axis])
 
 

@@ -54,6 +54,11 @@ class OctreeRun:
     mesh: OctreeMesh | None = None  # the current step's leaves
     solver: object = None  # the run's LinearSolver (its rigid modes follow the mesh)
     history: list = field(default_factory=list)  # (leaves, free nodes, GIMPs) per step
+    stages: list = field(default_factory=list)  # (adaptivity, buffer [m]) per stage (Stages)
+
+    def refinement(self, stage: int) -> tuple[str, float]:
+        """(adaptivity, refinement buffer [m]) of ``stage`` (0-based): its own, or the Mesh's."""
+        return self.stages[stage] if stage < len(self.stages) else (self.kind, self.buffer)
 
 
 class OctreeBackground:
@@ -153,15 +158,29 @@ def _refine_partial(tree: Octree, lo: np.ndarray, hi: np.ndarray) -> Octree:
         tree = tree.refine(mask)
 
 
-def step_tree(run: OctreeRun, bodies: list) -> Octree:
-    """The leaves of an increment: all at ``dx refined`` (uniform), or refined around the bodies
-    at their current places."""
-    if run.kind == "uniform":
+def step_tree(run: OctreeRun, bodies: list, stage: int = 0) -> Octree:
+    """The leaves of an increment of ``stage`` (its ``adaptivity``, :meth:`OctreeRun.refinement`):
+    all at ``dx refined`` (uniform), refined around the bodies at their current places (rigid
+    body surface), or the last increment's (none; the base cells at the start)."""
+    kind, buffer = run.refinement(stage)
+    if kind == "none":
+        return run.mesh.tree if run.mesh is not None else run.base
+    if kind == "uniform":
         tree = run.base
         for _ in range(tree.max_level):
             tree = tree.refine(np.ones(tree.num_leaves, dtype=bool))
         return tree
-    return _refine_around_bodies(run.base, bodies, run.buffer)
+    return _refine_around_bodies(run.base, bodies, buffer)
+
+
+def stage_refinements(config: dict) -> list[tuple[str, float]]:
+    """(adaptivity, refinement buffer [m]) of each stage of ``config``: its own or the Mesh's
+    (one entry without Stages)."""
+    mesh = config["Mesh"]
+    kind, buffer = mesh.get("adaptivity", "none"), float(mesh.get("refinement buffer", 0.0))
+    stages = config.get("Stages") or [{}]
+    return [(st.get("adaptivity") or kind, float(buffer if st.get("refinement buffer") is None
+                                               else st["refinement buffer"])) for st in stages]
 
 
 def gimps_on_leaves(tree: Octree, origin, extent, h: float, per_cell: int) -> GimpState:
@@ -234,7 +253,7 @@ def build_octree_model(config: dict, comm):
         body.move_to(b)
     slabs = GimpSlabs.of_box(g_origin, g_extent, comm)
     run = OctreeRun(kind=kind, base=base, buffer=float(mesh_cfg.get("refinement buffer", 0.0)), next_gid=0,
-                    slabs=slabs, per_cell=per)
+                    slabs=slabs, per_cell=per, stages=stage_refinements(config))
     tree = _refine_partial(step_tree(run, bodies), g_origin, g_origin + g_extent)
     state = gimps_on_leaves(tree, g_origin, g_extent, base.h, per)  # every rank: all of them
     run.next_gid = state.size
@@ -354,7 +373,7 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     with timer("octree"):
         for body, b in zip(model.bodies, model.path.body_translation(t_end)):
             body.move_to(b)
-        tree = step_tree(run, model.bodies)
+        tree = step_tree(run, model.bodies, model.path.stage_of(t_end - dt))
         made = _split(model, tree)
         mesh = OctreeMesh(tree, comm, run.slabs)
         if run.mesh is not None and not np.array_equal(run.mesh.block_node, mesh.block_node):

@@ -141,7 +141,7 @@ def pressed_block(folder: Path, solver: str = "auto") -> Path:
     """A rigid sphere (R = 0.2 m, centred over the middle of the 0.2 m block, so that the contact
     patch and the refined leaves straddle the ranks' slabs) pressed 20 mm into the block in 3
     increments, on base cells of 0.1 m refined to 25 mm around the sphere: every increment
-    refines anew and splits GIMPs (756, 639, 405 of them). ``solver``: the linear solver."""
+    refines anew and splits GIMPs. ``solver``: the linear solver."""
     import trimesh
 
     folder.mkdir(parents=True, exist_ok=True)

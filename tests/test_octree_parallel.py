@@ -46,8 +46,15 @@ def test_refined_run_on_1_2_3_ranks_gives_the_serial_answer(tmp_path):
     """Refinement around a pressing sphere, GIMPs split every increment on every rank: the split
     GIMPs get the serial ids, and the forces, stresses, positions, Newton history, the leaves'
     fill and the nodal displacement in Octree_<n>.vtu (written once) are the serial ones."""
-    res = run_ranks(tmp_path, pressed_block(tmp_path / "input"), (1, 2, 3))
-    assert res[1]["count"] > 1800 and max(res[1]["gids"]) == res[1]["count"] - 1
+    from mpi4py import MPI
+
+    import mpmx
+    from mpmx.octree_model import build_octree_model
+
+    inp = pressed_block(tmp_path / "input")
+    born = build_octree_model(mpmx.load_config(inp), MPI.COMM_SELF).state.size
+    res = run_ranks(tmp_path, inp, (1, 2, 3))
+    assert res[1]["count"] > born + 500 and max(res[1]["gids"]) == res[1]["count"] - 1  # splits
     assert res[1]["force"][-1][2] < 0.0
     for n in (2, 3):
         assert_same(res[n], res[1])

@@ -232,3 +232,37 @@ def test_iterative_and_kept_solvers_follow_the_refined_mesh(tmp_path, solver):
         res = mpmx.run(pressed_block(tmp_path / kind, kind), output_dir=tmp_path / kind / "out", quiet=True)
         out[kind] = np.array([rec.contact_force for rec in res.increments])
     assert np.abs(out[solver] - out["mumps"]).max() <= 1e-8 * np.abs(out["mumps"]).max()
+
+
+def test_adaptivity_per_stage(tmp_path, capfd):
+    """Stages[k].adaptivity: the tutorial cube pressed in three stages of 4 increments. Stage 1
+    `none`: the leaves stay the base cells of 0.4 m; stage 2 `rigid body surface`: the leaves
+    under the cube's face are refined to 0.2 m; stage 3 `none`: the refined leaves stay as stage 2
+    left them. The stress is Hencky's at the final height to 1e-6 all the same."""
+    d = tutorial(**{"adaptivity": "rigid body surface", "dx refined": 0.2, "base element size": 0.4})
+    d["Rigid body"].pop("prescribed displacement z", None)
+    d["Solver"].pop("number of increments", None)
+    d["Stages"] = [{"name": "coarse", "adaptivity": "none", "number of increments": 4,
+                    "rigid bodies": [{"displacement z": -0.08}]},
+                   {"name": "refined", "number of increments": 4, "rigid bodies": [{"displacement z": -0.06}]},
+                   {"name": "kept", "adaptivity": "none", "number of increments": 4,
+                    "rigid bodies": [{"displacement z": -0.06}]}]
+    result = run(d, tmp_path, quiet=False)
+    log = capfd.readouterr().out
+    leaves = [int(line.split("octree: ")[1].split()[0]) for line in log.splitlines() if "octree: " in line]
+    assert len(leaves) == 12
+    assert leaves[:4] == [8] * 4  # 2 x 2 x 2 base cells (the GIMP box fills them)
+    assert leaves[4] > 8 and len(set(leaves[4:])) == 1  # refined at the face, then kept
+    s = result.summary
+    assert s["min_rb_pos"] == pytest.approx(0.6, abs=1e-12)
+    assert s["avg_stress_zz"] == pytest.approx(hencky(s["final_height"]), rel=1e-6)
+
+
+def test_stage_adaptivity_needs_an_octree(tmp_path):
+    d = tutorial()
+    d["Solver"].pop("number of increments", None)
+    d["Stages"] = [{"number of increments": 2, "adaptivity": "rigid body surface"}]
+    with pytest.raises(InputError) as err:
+        mpmx.load_config(d, base_dir=TUTORIAL.parent)
+    assert ("Stages[0].adaptivity: 'rigid body surface' refines an octree, and the mesh is the "
+            "uniform grid (Mesh.adaptivity 'none')") in str(err.value)

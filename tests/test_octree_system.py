@@ -185,10 +185,11 @@ def test_compiled_gimp_basis_matches_numpy_twin(setup):
 
 
 def test_split_goes_down_to_leaf_over_gimps_per_element_and_spares_stretched_gimps():
-    """A GIMP wider than a leaf it overlaps is halved until it is at most leaf / 2 wide (2 x 2
-    x 2 per leaf, as the initial GIMPs: a whole-leaf GIMP is a one-point rule); a stretched
-    GIMP wider than leaf / 2 but not than the leaf is left as it is. Volume and the stress
-    integral are conserved exactly."""
+    """A GIMP whose initial domain is wider than a leaf it overlaps over `GIMPs per element`
+    (2) is halved until its initial domain is at most leaf / 2 wide (2 x 2 x 2 per leaf, as
+    the GIMPs born there: a whole-leaf GIMP is a one-point rule); its stretch is kept, and a
+    stretched GIMP that is wider than leaf / 2 now but was born at leaf / 2 is left as it is.
+    Volume and the stress integral are conserved exactly."""
     tree = Octree.uniform([0.0, 0.0, 0.0], [1, 1, 1], 0.4, 2)
     tree = tree.refine(np.ones(1, bool))  # 8 leaves of 0.2 m
     tree = tree.refine(np.arange(8) == 0).balance()  # the one at the origin in 0.1 m leaves
@@ -196,15 +197,31 @@ def test_split_goes_down_to_leaf_over_gimps_per_element_and_spares_stretched_gim
     st.l[:, 0] *= 1.5  # stretched along x: 0.15 m wide (in 0.2 m leaves: > 0.2 / 2, < 0.2)
     st.sigma[:] = np.diag([1.0, 2.0, 3.0])
     out = split_to_leaves(tree, st.copy(), st.size, per_cell=2)
-    # every GIMP whose box reaches the 0.1 m leaves (x, y, z < 0.2) is at most 0.05 m wide
+    # every GIMP whose box reaches the 0.1 m leaves (x, y, z < 0.2) was born at most 0.05 m
+    # wide, and is 1.5 times that along x
     fine = np.all(out.x - out.l < 0.2 - 1e-12, axis=1)
-    assert fine.sum() >= 9 * 16 and np.all(2 * out.l[fine] <= 0.05 + 1e-12)
+    assert np.all(2 * out.l0[fine] <= 0.05 + 1e-12)
+    assert np.allclose(out.l[fine] / out.l0[fine], [1.5, 1.0, 1.0])
     # the 64 - 12 GIMPs that do not reach them keep their stretched width (> 0.2 / 2)
     whole = np.all(np.isclose(2 * out.l, [0.15, 0.1, 0.1]), axis=1)
     assert whole.sum() == st.size - 12
     assert out.v.sum() == pytest.approx(st.v.sum(), rel=1e-15)
-    assert np.abs((out.v[:, None, None] * out.sigma).sum(0) - (st.v[:, None, None] * st.sigma).sum(0)).max() < 1e-15
+    integral = (st.v[:, None, None] * st.sigma).sum(0)
+    assert np.abs((out.v[:, None, None] * out.sigma).sum(0) - integral).max() < 1e-14 * np.abs(integral).max()
     assert np.unique(out.gid).size == out.size
+
+
+def test_a_gimp_born_in_a_base_cell_is_split_in_a_leaf_of_its_size():
+    """GIMPs born 0.2 m wide in 0.4 m base cells (2 per edge) whose cells are refined to 0.2 m
+    leaves are split to 0.1 m (2 per leaf edge), though they are no wider than the leaf: left
+    whole, each refined leaf would be a one-point rule (a singular Newton matrix, seen when a
+    stage switched the refinement on)."""
+    tree = Octree.uniform([0.0, 0.0, 0.0], [1, 1, 1], 0.4, 1)
+    st = fill_block([0.0, 0.0, 0.0], [0.4, 0.4, 0.4], 0.4, 2)  # 8 GIMPs of 0.2 m
+    assert split_to_leaves(tree, st.copy(), st.size, per_cell=2).size == 8  # base cells: kept
+    out = split_to_leaves(tree.refine(np.ones(1, bool)), st.copy(), st.size, per_cell=2)
+    assert out.size == 64 and np.allclose(2 * out.l, 0.1)
+    assert out.v.sum() == pytest.approx(st.v.sum(), rel=1e-15)
 
 
 def test_compiled_reduction_matches_numpy_twin(setup):

@@ -242,8 +242,21 @@ def _check_octree(config: dict[str, Any], errors: list[str]) -> None:
 
     mesh = _block(config, "Mesh")
     kind = mesh.get("adaptivity", "none")
+    stages = config.get("Stages")
+    staged = [(k, st.get("adaptivity")) for k, st in enumerate(stages if isinstance(stages, list) else [])
+              if isinstance(st, dict) and st.get("adaptivity") not in (None, _INVALID)]
+    if kind == "none":
+        for k, own in staged:
+            if own != "none":
+                errors.append(f"Stages[{k}].adaptivity: {own!r} refines an octree, and the mesh is "
+                              "the uniform grid (Mesh.adaptivity 'none'); give Mesh.adaptivity "
+                              "(and 'base element size'), and 'none' to the stages that keep "
+                              "their leaves")
     if kind in ("none", _INVALID):
         return
+    if any(own == "rigid body surface" for _, own in staged) and not _body_keys(config):
+        errors.append("Stages.adaptivity: 'rigid body surface' refines around a rigid body, and "
+                      "the input has none ('Rigid body' or 'Rigid bodies')")
     dx, base = mesh.get("dx refined"), mesh.get("base element size")
     if _valid(dx, base) and base is not None:
         k = math.log2(base / dx)
@@ -296,7 +309,6 @@ def _check_octree(config: dict[str, Any], errors: list[str]) -> None:
                 errors.append(f"{where}.prescribed rotation {a}: a turning body is not available "
                               f"on the octree mesh yet (Mesh.adaptivity {kind!r}); use "
                               "'adaptivity': 'none'")
-    stages = config.get("Stages")
     blocks = [solver] + [st for st in stages if isinstance(st, dict)] if isinstance(stages, list) else [solver]
     if any(b.get("solve type", "static") == "dynamic" for b in blocks):
         errors.append("Solver.solve type: dynamic stages are not available on the octree mesh yet "

@@ -250,6 +250,14 @@ STAGE = block("One stage of the loading, ramped linearly over its increments fro
                          "`Solver`'s.", ("static", "dynamic"), None),
     **{name: Key(k.kind, k.description.split(" Needed by")[0].rstrip(".") + "; absent: the `Solver`'s.", None,
                  k.unit, k.range) for name, k in NEWMARK_KEYS.items()},
+    "adaptivity": choice("The octree's refinement during the stage, in a run whose `Mesh` "
+                         "`adaptivity` is not `none`: `rigid body surface` (refined around the "
+                         "bodies at every increment), `uniform` (every leaf at `dx refined`) or "
+                         "`none` (the leaves stay as the previous stage left them: the base "
+                         "cells in a first stage); absent: the `Mesh`'s.",
+                         ("none", "uniform", "rigid body surface"), None),
+    "refinement buffer": number("With `adaptivity` `rigid body surface`: the stage's refinement "
+                                "buffer (see `Mesh`); absent: the `Mesh`'s.", None, unit="m", ge=0),
     "number of increments": integer("Load increments of the stage; absent: the `Solver` "
                                     "`number of increments`. Not in a `dynamic` stage, whose "
                                     "steps follow from `dt` and `final time`.", None, ge=1,
