@@ -366,13 +366,14 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     """:func:`mpmx.simulation.setup_step` on the octree: refine around the bodies at ``t_end``,
     split the GIMPs that entered smaller leaves, then this rank's share of the step's system
     on the leaves (collective)."""
+    from mpmx.contact import free_body
     from mpmx.rigid_modes import owned_modes
-    from mpmx.simulation import StepSetup, contact_search
+    from mpmx.simulation import StepSetup, contact_search, place_bodies
 
     run, timer, comm = model.octree, model.timer, model.background.comm
     with timer("octree"):
-        for body, b in zip(model.bodies, model.path.body_translation(t_end)):
-            body.move_to(b)
+        if model.bodies:  # at t_end (turned; a free body at its predicted pose)
+            place_bodies(model, t_end, dt)
         tree = step_tree(run, model.bodies, model.path.stage_of(t_end - dt))
         made = _split(model, tree)
         mesh = OctreeMesh(tree, comm, run.slabs)
@@ -409,11 +410,15 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     system = OctreeStepSystem(model.state, model.materials, mesh, basis, ghost, corners,
                               model.bodies, timer=timer, body_force=body_force, eig_hint=model.eig_hint,
                               touched=touched)
+    if model.free_steps:  # the free bodies' dofs join the Newton system
+        system = free_body.CoupledSystem(system, model.bodies, model.free_steps, comm)
     log.contact_sparse()
     fixed = owned(fixed_dofs(model.config.get("Boundary conditions", {}), mesh, supported), mesh)
+    if model.free_steps:
+        fixed = np.unique(np.concatenate([fixed, system.fixed_dofs()]))
     if run.solver is not None:
-        run.solver.modes = owned_modes(model.background)
-        run.solver.resize(mesh.num_dofs)  # a KSP cannot change its size: the mesh changed
+        run.solver.modes = free_body.pad_modes(owned_modes(model.background), model.bodies, comm)
+        run.solver.resize(system.num_dofs)  # a KSP cannot change its size: the mesh changed
     return StepSetup(system=system, fixed=fixed, active_cells=loc.active, fill=loc.fill,
                      n_isolated=loc.n_isolated)
 

@@ -302,6 +302,17 @@ class OctreeStepSystem:
         return 3 * np.asarray(nodes, dtype=np.int64)[..., None] + np.arange(3)
 
     @property
+    def grid(self) -> StructuredGrid:
+        """The finest lattice (its ``h``: the refined cell size)."""
+        return self.bg.grid
+
+    @property
+    def corner_dofs(self) -> np.ndarray:
+        """(nc, w, 3) the dofs of each contact corner's (padded) free nodes (as the uniform
+        path's, for :class:`mpmx.contact.free_body.CoupledSystem`)."""
+        return self.dofs(self.corners.nodes)
+
+    @property
     def group_dofs(self) -> list[np.ndarray]:
         """Per group, (n, s, 3) dofs (the numpy path of :func:`mpmx.simulation.update_points`)."""
         return [self.dofs(g.nodes) for g in self.basis.groups]

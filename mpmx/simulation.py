@@ -89,10 +89,10 @@ def locate_points(model: Model):
     return located.basis, active, cut, fill, n_isolated
 
 
-def contact_search(model: Model, t_end: float, dt: float):
-    """Stage 2: place the rigid bodies at ``t_end``; broad phase over this rank's GIMP corners."""
-    if not model.bodies:
-        return None
+def place_bodies(model: Model, t_end: float, dt: float):
+    """Put the rigid bodies at ``t_end`` (free ones at their predicted pose, ``model.free_steps``);
+    returns their translation over the step (n_bodies, 3) [m], the contact search margins
+    (n_bodies,) [m] and the motion of each body that turns (or None)."""
     from mpmx.contact.motion import step_motion
     from mpmx.dynamics.stepping import step_newmark
 
@@ -104,6 +104,14 @@ def contact_search(model: Model, t_end: float, dt: float):
                                             step_newmark(model, t_end, dt))
     for fs in model.free_steps:  # their pose comes from the solve (contact.free_body)
         margins[fs.index], motion[fs.index] = fs.margin, None
+    return db, margins, motion
+
+
+def contact_search(model: Model, t_end: float, dt: float):
+    """Stage 2: place the rigid bodies at ``t_end``; broad phase over this rank's GIMP corners."""
+    if not model.bodies:
+        return None
+    db, margins, motion = place_bodies(model, t_end, dt)
     st = model.state
     return broad_phase(model.grid, st.x, st.l, st.gid, corner_stiffness(model, st), model.bodies,
                        margins, db, model.friction, motion=motion)

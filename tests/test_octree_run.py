@@ -169,14 +169,7 @@ def test_octree_input_errors(tmp_path):
     assert "Solver.F-bar: not available on the octree mesh" in message(d)
     d = tutorial(adaptivity="octree")
     assert "Mesh.adaptivity" in message(d)
-    d = tutorial(adaptivity="uniform")  # free bodies, turning bodies, dynamics: grid only (yet)
-    d["Rigid body"].update({"z dof": "free", "mass": 10.0})
-    d["Rigid body"].pop("prescribed displacement z", None)
-    assert "Rigid body.z dof: a 'free' body dof is not available on the octree mesh" in message(d)
-    d = tutorial(adaptivity="uniform")
-    d["Rigid body"]["prescribed rotation x"] = 0.01
-    assert "Rigid body.prescribed rotation x: a turning body is not available" in message(d)
-    d = tutorial(adaptivity="uniform")
+    d = tutorial(adaptivity="uniform")  # dynamics: grid only (yet)
     d["Solver"].update({"solve type": "dynamic", "dt": 0.01, "final time": 0.1})
     d["Solver"].pop("number of increments", None)
     assert "Solver.solve type: dynamic stages are not available on the octree mesh" in message(d)
@@ -202,11 +195,15 @@ def test_mpirun_with_an_octree_runs(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-@pytest.mark.parametrize("example", ["sliding_block", "column"])
-def test_uniform_octree_matches_the_grid_with_friction_stages_and_gravity(tmp_path, example):
+@pytest.mark.parametrize("example, rtol", [("sliding_block", 1e-9), ("column", 1e-9), ("footing_rotation", 1e-4)])
+def test_uniform_octree_matches_the_grid_with_friction_stages_and_gravity(tmp_path, example, rtol):
     """The octree code on a uniform mesh against the structured path: two rigid bodies with
-    Coulomb friction over two stages (sliding_block), a column under its own weight (column).
-    Forces and stresses agree to 1e-9 (measured 6e-11 and 3e-11)."""
+    Coulomb friction over two stages (sliding_block), a column under its own weight (column):
+    forces and stresses agree to 1e-9 (measured 6e-11 and 3e-11); a footing pressed, then
+    turned about its edge (footing_rotation): forces and the mean stress to 1e-4 (measured
+    2e-5: the structured path's own numpy and compiled twins differ by 2.5e-5 there, an edge
+    contact whose equilibrium the round-off moves within the Newton tolerance; the stresses
+    at the edge then differ by up to 1 %)."""
     path = Path(__file__).resolve().parents[1] / "examples" / example / "input_data.json"
     out = {}
     for adaptivity in ("none", "uniform"):
@@ -217,9 +214,12 @@ def test_uniform_octree_matches_the_grid_with_friction_stages_and_gravity(tmp_pa
         out[adaptivity] = (np.array([rec.contact_force for rec in r.increments]), r.state)
     (f0, s0), (f1, s1) = out["none"], out["uniform"]
     if np.abs(f0).max() > 0:
-        assert np.abs(f1 - f0).max() < 1e-9 * np.abs(f0).max()
+        assert np.abs(f1 - f0).max() < rtol * np.abs(f0).max()
     assert np.array_equal(s0.gid, s1.gid)
-    assert np.abs(s1.sigma - s0.sigma).max() < 1e-9 * np.abs(s0.sigma).max()
+    if rtol <= 1e-9:
+        assert np.abs(s1.sigma - s0.sigma).max() < rtol * np.abs(s0.sigma).max()
+    mean = [(s.v[:, None, None] * s.sigma).sum(axis=0) / s.v.sum() for s in (s0, s1)]
+    assert np.abs(mean[1] - mean[0]).max() < rtol * np.abs(mean[0]).max()
 
 
 @pytest.mark.parametrize("solver", ["cg-gamg"])
@@ -266,3 +266,30 @@ def test_stage_adaptivity_needs_an_octree(tmp_path):
         mpmx.load_config(d, base_dir=TUTORIAL.parent)
     assert ("Stages[0].adaptivity: 'rigid body surface' refines an octree, and the mesh is the "
             "uniform grid (Mesh.adaptivity 'none')") in str(err.value)
+
+
+def test_free_body_on_the_octree(tmp_path):
+    """A plate free in z resting under its weight on the elastic layer (tests/test_free_body.py
+    resting_block): on the uniform octree the structured path's answer to 1e-9; refined at the
+    plate (0.1 m leaves on 0.2 m base cells) it still settles where its weight is carried, by
+    Hencky's 1D compression, to 1e-6."""
+    from test_free_body import G, H, hencky_stretch, resting_block
+
+    mass = 6400.0
+    out = {}
+    for kind, mesh in (("none", {}), ("uniform", {"adaptivity": "uniform"}),
+                       ("refined", {"adaptivity": "rigid body surface", "dx refined": 0.1,
+                                    "base element size": 0.2})):
+        (tmp_path / kind).mkdir()
+        inp = resting_block(tmp_path / kind, mass)
+        d = json.loads(inp.read_text())
+        d["Mesh"].update(mesh)
+        d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+        out[kind] = mpmx.run(mpmx.load_config(d, base_dir=inp.parent), output_dir=tmp_path / kind / "out",
+                             quiet=True)
+    f = {k: np.array([rec.body_forces[0] for rec in r.increments]) for k, r in out.items()}
+    assert np.abs(f["uniform"] - f["none"]).max() < 1e-9 * np.abs(f["none"]).max()
+    assert out["uniform"].final_height == pytest.approx(out["none"].final_height, rel=1e-12)
+    W = mass * G
+    assert -f["refined"][-1][2] == pytest.approx(W, rel=1e-6)
+    assert out["refined"].final_height == pytest.approx(H * hencky_stretch(W / 0.8**2), rel=1e-6)

@@ -296,24 +296,7 @@ def _check_octree(config: dict[str, Any], errors: list[str]) -> None:
     if out.get("checkpoint every", 0) not in (0, _INVALID, None):
         errors.append("Output Data.checkpoint every: not available on the octree mesh yet "
                       f"(Mesh.adaptivity {kind!r}); use 0 or 'adaptivity': 'none'")
-    for where, rigid in _body_keys(config):  # the octree's step has no body dofs nor rotation yet
-        if not isinstance(rigid, dict):
-            continue
-        for a in "xyz":
-            for key in (f"{a} dof", f"{a} rotation dof"):
-                if rigid.get(key, "prescribed") not in ("prescribed", _INVALID):
-                    errors.append(f"{where}.{key}: a '{rigid[key]}' body dof is not available on "
-                                  f"the octree mesh yet (Mesh.adaptivity {kind!r}); use "
-                                  "'prescribed' or 'adaptivity': 'none'")
-            if rigid.get(f"prescribed rotation {a}") not in (0.0, None, _INVALID):
-                errors.append(f"{where}.prescribed rotation {a}: a turning body is not available "
-                              f"on the octree mesh yet (Mesh.adaptivity {kind!r}); use "
-                              "'adaptivity': 'none'")
     blocks = [solver] + [st for st in stages if isinstance(st, dict)] if isinstance(stages, list) else [solver]
     if any(b.get("solve type", "static") == "dynamic" for b in blocks):
         errors.append("Solver.solve type: dynamic stages are not available on the octree mesh yet "
                       f"(Mesh.adaptivity {kind!r}); use 'static' or 'adaptivity': 'none'")
-    for k, j, mv in stage_moves(stages):
-        if any(mv.get(f"rotation {a}") not in (0.0, None, _INVALID) for a in "xyz"):
-            errors.append(f"Stages[{k}].rigid bodies[{j}]: a turning body is not available "
-                          f"on the octree mesh yet (Mesh.adaptivity {kind!r})")
