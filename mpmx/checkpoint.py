@@ -3,7 +3,8 @@
 ``checkpoint_<n>/`` holds ``meta.json`` (increment, pseudo-time, increment size, history, the
 output series written so far, rank count, a fingerprint of the problem) and one
 ``gimps_rank<r>.npy`` per rank (every GIMP array, packed, float64: exact), and
-``friction_<j>.npz`` per frictional rigid body (the corners' tangential forces), the committed
+``friction_<j>.npz`` per frictional rigid body (the corners' tangential forces), ``octree.npz``
+on the octree mesh (the leaves, the next split GIMP id, the leaf counts), the committed
 pose of each rigid body with free dofs (in ``meta.json``), and
 ``eig_rank<r>.npy``, the eigenvectors of b_e where the next step's eigen-solves start (they
 change the result only at round-off, but a restart continues bit for bit). The folder is
@@ -61,6 +62,10 @@ def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, 
             if h is not None:
                 np.savez(tmp / f"friction_{j}.npz", keys=h.keys, f_T=h.f_T,
                          slip=h.slip if h.slip is not None else np.zeros(h.keys.size, dtype=bool))
+        run = model.octree
+        if run is not None and run.mesh is not None:  # the leaves (a stage that keeps them)
+            np.savez(tmp / "octree.npz", levels=run.mesh.tree.levels, anchors=run.mesh.tree.anchors,
+                     next_gid=run.next_gid, history=np.asarray(run.history, dtype=np.int64).reshape(-1, 3))
         meta = {
             "format": FORMAT, "increment": increment, "time": t, "dt": dt, "ranks": comm.size,
             "fingerprint": fingerprint(model.config),
@@ -132,6 +137,11 @@ def read_checkpoint(path: Path, model) -> dict:
                 from mpmx.contact.body_dynamics import BodyMotion
 
                 body.motion = BodyMotion(*map(np.array, b["rates"]))
+    if model.octree is not None and (path / "octree.npz").exists():
+        from mpmx.octree_model import restore_leaves
+
+        data = np.load(path / "octree.npz")
+        restore_leaves(model, data["levels"], data["anchors"], int(data["next_gid"]), data["history"])
     for j, h in enumerate(model.friction):  # the corners' friction forces (replicated)
         if h is not None:
             data = np.load(path / f"friction_{j}.npz")

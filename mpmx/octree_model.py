@@ -423,6 +423,21 @@ def setup_octree_step(model, t_end: float, dt: float, log):
                      n_isolated=loc.n_isolated)
 
 
+def restore_leaves(model, levels: np.ndarray, anchors: np.ndarray, next_gid: int, history) -> None:
+    """A restart (:func:`mpmx.checkpoint.read_checkpoint`): the leaves of the checkpointed
+    increment (a stage with ``adaptivity`` ``none`` keeps them), the next split GIMP's id and
+    the leaf counts so far."""
+    from dataclasses import replace
+
+    run = model.octree
+    tree = replace(run.base, levels=np.asarray(levels, dtype=np.int64),
+                   anchors=np.asarray(anchors, dtype=np.int64))
+    run.mesh = OctreeMesh(tree, model.background.comm, run.slabs)
+    model.background.use(run.mesh)
+    run.next_gid = next_gid
+    run.history = [tuple(int(v) for v in row) for row in np.asarray(history).reshape(-1, 3)]
+
+
 # ---------------------------------------------------------------------------------------- output
 def write_leaves(path, model, du, fill: np.ndarray) -> None:
     """``Octree_<n>.vtu``: the current leaves (hexahedra) with cell fields ``Sim active``

@@ -293,3 +293,26 @@ def test_free_body_on_the_octree(tmp_path):
     W = mass * G
     assert -f["refined"][-1][2] == pytest.approx(W, rel=1e-6)
     assert out["refined"].final_height == pytest.approx(H * hencky_stretch(W / 0.8**2), rel=1e-6)
+
+
+def test_restart_on_the_octree_is_bit_for_bit(tmp_path):
+    """The three-stage run of test_adaptivity_per_stage (coarse, refined, kept) with a
+    checkpoint every 2 increments, restarted from the one at the end of the refined stage: the kept
+    stage's leaves come from the checkpoint, the split GIMPs' ids from its next id, and the
+    final state, forces and Newton history are those of the uninterrupted run, bit for bit."""
+    d = tutorial(**{"adaptivity": "rigid body surface", "dx refined": 0.2, "base element size": 0.4})
+    d["Rigid body"].pop("prescribed displacement z", None)
+    d["Solver"].pop("number of increments", None)
+    d["Stages"] = [{"adaptivity": "none", "number of increments": 2, "rigid bodies": [{"displacement z": -0.08}]},
+                   {"number of increments": 2, "rigid bodies": [{"displacement z": -0.06}]},
+                   {"adaptivity": "none", "number of increments": 2, "rigid bodies": [{"displacement z": -0.06}]}]
+    d["Output Data"] = {"vtu data": "no", "vtk data": "no", "checkpoint every": 2}
+    full = run(d, tmp_path / "full")
+    assert (tmp_path / "full" / "checkpoint_4" / "octree.npz").exists()
+    cfg = mpmx.load_config(d, base_dir=TUTORIAL.parent)
+    again = mpmx.run(cfg, output_dir=tmp_path / "full", quiet=True, restart=tmp_path / "full" / "checkpoint_4")
+    assert again.summary == full.summary
+    assert [h.errors for h in again.increments] == [h.errors for h in full.increments]
+    assert np.array_equal(again.state.gid, full.state.gid)
+    for name in ("x", "sigma", "v"):
+        assert np.array_equal(getattr(again.state, name), getattr(full.state, name)), name

@@ -286,16 +286,13 @@ def _check_octree(config: dict[str, Any], errors: list[str]) -> None:
     if kind == "rigid body surface" and not _body_keys(config):
         errors.append("Mesh.adaptivity: 'rigid body surface' refines around a rigid body, and the "
                       "input has none ('Rigid body' or 'Rigid bodies')")
-    solver, out = _block(config, "Solver"), _block(config, "Output Data")
+    solver = _block(config, "Solver")
     if solver.get("F-bar", "no") == "yes":
         errors.append("Solver.F-bar: not available on the octree mesh yet (Mesh.adaptivity "
                       f"{kind!r}); use 'no' or 'adaptivity': 'none'")
     if solver.get("traction plane", "none") not in ("none", _INVALID):
         errors.append("Solver.traction plane: not available on the octree mesh yet "
                       f"(Mesh.adaptivity {kind!r}); use 'none' or 'adaptivity': 'none'")
-    if out.get("checkpoint every", 0) not in (0, _INVALID, None):
-        errors.append("Output Data.checkpoint every: not available on the octree mesh yet "
-                      f"(Mesh.adaptivity {kind!r}); use 0 or 'adaptivity': 'none'")
     blocks = [solver] + [st for st in stages if isinstance(st, dict)] if isinstance(stages, list) else [solver]
     if any(b.get("solve type", "static") == "dynamic" for b in blocks):
         errors.append("Solver.solve type: dynamic stages are not available on the octree mesh yet "
