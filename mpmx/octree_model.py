@@ -231,6 +231,7 @@ def gimps_on_leaves(tree: Octree, origin, extent, h: float, per_cell: int) -> Gi
 def build_octree_model(config: dict, comm):
     """:func:`mpmx.model.build_model` on the octree: the same model with the leaves in place of
     the uniform grid (:class:`OctreeBackground`) and ``model.octree`` set."""
+    from mpmx.dynamics.timeline import time_line
     from mpmx.loading import load_path
     from mpmx.model import Model, friction_histories, initial_stress, layered_materials, rigid_bodies_of
 
@@ -249,6 +250,7 @@ def build_octree_model(config: dict, comm):
     top = float(g_origin[2] + g_extent[2])
     blocks, bodies = rigid_bodies_of(config, top)
     path = load_path(config, blocks)
+    timeline = time_line(config, path)  # dynamic stages: their time steps become the increments
     for body, b in zip(bodies, path.body_translation(0.0)):
         body.move_to(b)
     slabs = GimpSlabs.of_box(g_origin, g_extent, comm)
@@ -269,7 +271,7 @@ def build_octree_model(config: dict, comm):
                   penalty_factor=bodies[0].normal_penalty if bodies else 0.0,
                   ghost_value=config["Solver"]["ghost factor"] * min(m.E for m in materials),
                   ghost_fill=float(config["Solver"]["ghost fill threshold"]), gravity=gravity,
-                  density=density, path=path, traction=None, friction=friction)
+                  density=density, path=path, traction=None, friction=friction, timeline=timeline)
     model.octree = run
     run.mesh = background.mesh
     return model
@@ -367,6 +369,7 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     split the GIMPs that entered smaller leaves, then this rank's share of the step's system
     on the leaves (collective)."""
     from mpmx.contact import free_body
+    from mpmx.dynamics.stepping import step_system
     from mpmx.rigid_modes import owned_modes
     from mpmx.simulation import StepSetup, contact_search, place_bodies
 
@@ -419,6 +422,7 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     if run.solver is not None:
         run.solver.modes = free_body.pad_modes(owned_modes(model.background), model.bodies, comm)
         run.solver.resize(system.num_dofs)  # a KSP cannot change its size: the mesh changed
+    system = step_system(model, system, fixed, t_end, dt)  # + the inertia in a dynamic stage
     return StepSetup(system=system, fixed=fixed, active_cells=loc.active, fill=loc.fill,
                      n_isolated=loc.n_isolated)
 

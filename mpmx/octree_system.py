@@ -489,6 +489,20 @@ class OctreeStepSystem:
             slots = self.slots(nodes[:, :, None], nodes[:, None, :])
             data += np.bincount(slots.ravel(), weights=Ke.ravel(), minlength=data.size)
 
+    def mass_values(self, mass: np.ndarray) -> np.ndarray:
+        """(nnzb * 9,) the consistent mass sum_p m_p S_p S_p^T (x) I3 on the step's pattern
+        (for :func:`mpmx.dynamics.newmark.mass_values`); ``mass`` (N,) [kg]."""
+        data = np.zeros(self.nnzb * 9)
+        for g in self.basis.groups:
+            for lo in range(0, g.size, CHUNK):
+                sl = slice(lo, min(lo + CHUNK, g.size))
+                nodes, S = g.nodes[sl], g.S[sl]
+                Me = mass[g.gimps[sl]][:, None, None] * S[:, :, None] * S[:, None, :]  # (n, s, s)
+                diag = self.slots(nodes[:, :, None], nodes[:, None, :])[..., [0, 4, 8]]
+                data += np.bincount(diag.ravel(), minlength=data.size,
+                                    weights=np.repeat(Me[..., None], 3, axis=-1).ravel())
+        return data
+
     # ------------------------------------------------------------------ helpers for checks
     def node_values(self, u_hat: np.ndarray) -> np.ndarray:
         """(q, 3) values at every leaf node of the free-node field ``u_hat`` (f * 3,)."""

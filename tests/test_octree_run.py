@@ -169,10 +169,8 @@ def test_octree_input_errors(tmp_path):
     assert "Solver.F-bar: not available on the octree mesh" in message(d)
     d = tutorial(adaptivity="octree")
     assert "Mesh.adaptivity" in message(d)
-    d = tutorial(adaptivity="uniform")  # dynamics: grid only (yet)
-    d["Solver"].update({"solve type": "dynamic", "dt": 0.01, "final time": 0.1})
-    d["Solver"].pop("number of increments", None)
-    assert "Solver.solve type: dynamic stages are not available on the octree mesh" in message(d)
+    d = tutorial(**{"adaptivity": "rigid body surface", "refinement buffer": -0.1})
+    assert "Mesh.refinement buffer" in message(d)
 
 
 @pytest.mark.skipif(shutil.which("mpirun") is None, reason="no mpirun")
@@ -316,3 +314,46 @@ def test_restart_on_the_octree_is_bit_for_bit(tmp_path):
     assert np.array_equal(again.state.gid, full.state.gid)
     for name in ("x", "sigma", "v"):
         assert np.array_equal(getattr(again.state, name), getattr(full.state, name)), name
+
+
+def test_dynamic_stages_on_the_octree(tmp_path):
+    """Newmark steps on the octree. The free-vibration bar (examples/free_vibration, 5 ms of
+    it) on the uniform octree: the structured path's energies to 1e-11 and velocities to 1e-9.
+    The plate dropped 2 mm onto the block (tests/conftest.py drop_plate_input) refined at the
+    plate (0.1 m leaves on 0.2 m base cells, a buffer of 0.1 m), with the energy-conserving
+    contact: it hits and bounces, and off the block the total energy stays the initial one to
+    1 % of m g h (measured -0.0007 J of 2 J)."""
+    from conftest import drop_plate_input
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "free_vibration" / "input_data.json"
+    out = {}
+    for adaptivity in ("none", "uniform"):
+        d = json.loads(path.read_text())
+        d["Mesh"]["adaptivity"] = adaptivity
+        d["Stages"][-1]["final time"] = 0.006
+        d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+        out[adaptivity] = mpmx.run(mpmx.load_config(d, base_dir=path.parent), output_dir=tmp_path / adaptivity,
+                                   quiet=True)
+    e0, e1 = (np.asarray(out[a].dynamics["total_energy"]) for a in ("none", "uniform"))
+    assert e0.size == 7 and np.abs(e1 - e0).max() < 1e-11 * np.abs(e0).max()
+    v0, v1 = out["none"].state.velocity, out["uniform"].state.velocity
+    assert np.abs(v0).max() > 1e-3 and np.abs(v1 - v0).max() < 1e-9 * np.abs(v0).max()
+
+    g, dt, n, m = 10.0, 0.002, 40, 100.0
+    inp = drop_plate_input(tmp_path / "drop", (g, dt, n, m), **{"contact integration": "energy conserving"})
+    d = json.loads(inp.read_text())
+    # the buffer refines the block's top before the plate reaches it: its GIMPs split before
+    # they touch (split in contact, the corners' penalty energy jumps: +0.5 J without it)
+    d["Mesh"].update({"adaptivity": "rigid body surface", "dx refined": 0.1, "base element size": 0.2,
+                      "refinement buffer": 0.1})
+    r = mpmx.run(mpmx.load_config(d, base_dir=inp.parent), output_dir=tmp_path / "drop" / "out", quiet=True)
+    dy = r.dynamics
+    z = np.array([h.translation[0][2] for h in r.increments])
+    v = np.array([h.velocity[0][2] for h in r.increments])
+    F = np.array([-h.body_forces[0][2] for h in r.increments])
+    E = (0.5 * m * v**2 + m * g * z + np.asarray(dy["kinetic_energy"]) + np.asarray(dy["strain_energy"])
+         + 1000.0 * 0.8 * 0.8 * 0.4 * g * np.asarray(dy["mean_uz"]))
+    off = F == 0.0
+    assert F.max() > 2 * m * g and np.any(off[np.argmax(F):])  # it hit, and left the block
+    drop = m * g * 0.002
+    assert np.abs(E[off] - np.asarray(dy["strain_energy"])[0]).max() < 0.01 * drop

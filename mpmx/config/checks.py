@@ -293,7 +293,3 @@ def _check_octree(config: dict[str, Any], errors: list[str]) -> None:
     if solver.get("traction plane", "none") not in ("none", _INVALID):
         errors.append("Solver.traction plane: not available on the octree mesh yet "
                       f"(Mesh.adaptivity {kind!r}); use 'none' or 'adaptivity': 'none'")
-    blocks = [solver] + [st for st in stages if isinstance(st, dict)] if isinstance(stages, list) else [solver]
-    if any(b.get("solve type", "static") == "dynamic" for b in blocks):
-        errors.append("Solver.solve type: dynamic stages are not available on the octree mesh yet "
-                      f"(Mesh.adaptivity {kind!r}); use 'static' or 'adaptivity': 'none'")

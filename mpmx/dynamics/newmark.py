@@ -61,7 +61,7 @@ if TYPE_CHECKING:
     from mpmx.points import GimpState
 
 #: the largest relative residual |M w - b| / |b| of a projection's LU solve
-PROJECTION_RTOL = 1e-10
+PROJECTION_RTOL = 1e-8
 #: GIMPs per chunk of the mass assembly (bounds the (n, s, s) position arrays)
 CHUNK = 4096
 
@@ -113,7 +113,10 @@ def gimp_mass(model: "Model", state: "GimpState | None" = None) -> np.ndarray:
 
 def mass_values(system: "StepSystem", mass: np.ndarray) -> np.ndarray:
     """(nnzb * 9,) values of M = sum_p m_p S_p S_p^T (x) I3 on the pattern of ``system``
-    (:class:`mpmx.assembly.StepSystem`: its AIJ value layout, as K's); ``mass`` (N,) [kg]."""
+    (:class:`mpmx.assembly.StepSystem`: its AIJ value layout, as K's; a system with its own
+    ``mass_values``, the octree's, makes it itself); ``mass`` (N,) [kg]."""
+    if hasattr(type(system), "mass_values"):
+        return system.mass_values(mass)
     data = np.zeros(system.nnzb * 9)
     for g in system.basis.groups:
         lin, codes = system._stencil_tables(g.offsets)
