@@ -144,6 +144,11 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
                          f"({floor:.3e} N)")
             K.destroy()
             return NewtonResult(du, du_local, trial, contact, errors, dist)
+        if initial is not None and _wandering(errors):
+            K.destroy()
+            raise StepFailure(f"Newton wandered from the predicted start (error "
+                              f"{errors[-1]:.3e}, {WANDER_FACTOR:g} times its best "
+                              f"{min(errors):.3e} for {WANDER_ITERATIONS} iterations)")
         if it == max_iter:
             worst = _largest_residual(r_g, free_owned, bg)
             break
@@ -168,6 +173,24 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
             timer.counts["solve"] += 1
     raise StepFailure(f"no convergence in {max_iter} iterations (error {errors[-1]:.3e}; "
                       f"{worst})")
+
+
+#: a Newton start from the predictor (:func:`start_from_prediction`) is abandoned, and the
+#: increment retried from zero, once the error has been this many times its best so far ...
+WANDER_FACTOR = 3.0
+#: ... for this many iterations in a row (the strip footing's last increment wandered between
+#: 0.05 and 0.37 for 18 iterations after reaching 0.027, then converged from zero in 10)
+WANDER_ITERATIONS = 3
+
+
+def _wandering(errors: list) -> bool:
+    """Whether the last :data:`WANDER_ITERATIONS` errors are all above :data:`WANDER_FACTOR`
+    times the best error before them."""
+    k = WANDER_ITERATIONS
+    if len(errors) <= k:
+        return False
+    best = min(errors[:-k])
+    return all(e > WANDER_FACTOR * best for e in errors[-k:])
 
 
 def start_from_prediction(du, du0: np.ndarray, evaluate, log: RunLog):

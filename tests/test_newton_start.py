@@ -109,8 +109,10 @@ def test_predictor_rejected_when_it_is_worse_than_zero(tmp_path):
 
 @pytest.fixture(scope="module")
 def footings(tmp_path_factory):
-    return {mode: run(example("strip_footing", **{"line search": mode}), tmp_path_factory.mktemp(mode.replace(" ", "_")),
-                      "strip_footing") for mode in ("always", "auto")}
+    out = {mode: run(example("strip_footing", **{"line search": mode, "predictor": "none"}),
+                     tmp_path_factory.mktemp(mode.replace(" ", "_")), "strip_footing") for mode in ("always", "auto")}
+    out["example"] = run(example("strip_footing"), tmp_path_factory.mktemp("example"), "strip_footing")
+    return out
 
 
 def test_line_search_stops_the_footing_cycling(footings):
@@ -125,4 +127,17 @@ def test_line_search_stops_the_footing_cycling(footings):
     assert all(h.cuts == 0 for h in always.increments + auto.increments)
     assert auto.solver["solves"] < 1.6 * its
     for a, b in zip(auto.increments, always.increments):
+        assert np.allclose(a.body_forces, b.body_forces, rtol=1e-7, atol=1e-7 * np.abs(b.body_forces).max())
+
+
+def test_the_footing_example_needs_less_than_half_the_solves_it_took(footings):
+    """examples/strip_footing as it stands (line search always, predictor extrapolate): at most
+    half the 187 linear solves it took when issue 15 was filed (82 measured: the predictor
+    saves 26, and a predicted start that wanders is abandoned after 3 iterations instead of
+    running into the iteration cap), no cut increment, and the equilibrium of the run without
+    the predictor."""
+    ex, always = footings["example"], footings["always"]
+    assert ex.solver["solves"] <= 187 // 2
+    assert all(h.cuts == 0 for h in ex.increments)
+    for a, b in zip(ex.increments, always.increments):
         assert np.allclose(a.body_forces, b.body_forces, rtol=1e-7, atol=1e-7 * np.abs(b.body_forces).max())
