@@ -10,6 +10,8 @@ its own):
            non-symmetric tangent; 12 increments, 2,142 dofs)
   cube32   the cube of bench/mpm_vs_fem.py: 32^3 cells filled with GIMPs, a plate pressed
            0.01 m in 2 increments (107,811 dofs, 262,144 GIMPs)
+  sphere20k  the sphere case with the issue's STL, an icosphere of 20,480 triangles (not run
+           by default: its 'base' spends most of its time in the r-tree contact search)
 
 'base' (with --baseline TREE) is main before issue 15 (bab21b6, its own source tree: the
 r-tree contact search, MUMPS up to 30,000 dofs, CG + GAMG beyond; its ghost penalty was the
@@ -45,10 +47,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("sphere", "footing", "cube32")
-BEFORE = {"sphere": "mumps", "footing": "mumps", "cube32": "cg-gamg"}
+CASES = ("sphere", "footing", "cube32", "sphere20k")
+BEFORE = {"sphere": "mumps", "footing": "mumps", "cube32": "cg-gamg", "sphere20k": "mumps"}
 #: auto, except the footing: auto factorises each of its matrices (2,142 dofs: 0.1 s)
-AFTER = {"sphere": "auto", "footing": "mumps-reuse", "cube32": "auto"}
+AFTER = {"sphere": "auto", "footing": "mumps-reuse", "cube32": "auto", "sphere20k": "auto"}
 
 
 def sphere_input(folder: Path) -> Path:
@@ -69,6 +71,23 @@ def sphere_input(folder: Path) -> Path:
     return path
 
 
+def sphere20k_input(folder: Path) -> Path:
+    """The sphere case with the issue's STL: an icosphere of radius 0.1 m refined 5 times
+    (20,480 triangles; the issue measured 424 s on it, 200 s of them in the contact search)."""
+    import trimesh
+
+    path = sphere_input(folder)
+    data = json.loads(path.read_text())
+    mesh = trimesh.creation.icosphere(subdivisions=5, radius=0.1)
+    ref = trimesh.load(ROOT / "meshes" / "sphere.stl")  # placed as meshes/sphere.stl is
+    mesh.apply_translation(ref.bounds.mean(axis=0) - mesh.bounds.mean(axis=0))
+    mesh.export(folder / "sphere20k.stl")
+    data["Rigid body"]["geometry"] = str(folder / "sphere20k.stl")
+    path = folder / "sphere20k.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
 def footing_input(folder: Path) -> Path:
     data = json.loads((ROOT / "examples" / "strip_footing" / "input_data.json").read_text())
     data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
@@ -84,13 +103,14 @@ def cube_input(folder: Path) -> Path:
     return problem(folder, 32, "auto")
 
 
-INPUTS = {"sphere": sphere_input, "footing": footing_input, "cube32": cube_input}
+INPUTS = {"sphere": sphere_input, "footing": footing_input, "cube32": cube_input,
+          "sphere20k": sphere20k_input}
 
 
 #: Solver keys of each run besides the linear solver: 'before' is main's Newton (a line search
 #: only on the retry of a failed increment, from zero), 'after' this branch's defaults
 BEFORE_SOLVER = {"line search": "on retry", "predictor": "none"}
-AFTER_SOLVER = {"sphere": {}, "footing": {}, "cube32": {"predictor": "extrapolate"}}
+AFTER_SOLVER = {"sphere": {}, "footing": {}, "cube32": {"predictor": "extrapolate"}, "sphere20k": {}}
 
 
 def baseline_input(data: dict) -> dict:
@@ -177,7 +197,7 @@ def force_difference(a: dict, b: dict) -> float:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
+    ap.add_argument("--cases", nargs="+", default=list(CASES[:3]), choices=CASES)
     ap.add_argument("--before", nargs="*", default=[], help="case=solver, e.g. sphere=mumps")
     ap.add_argument("--after", nargs="*", default=[], help="case=solver (default auto)")
     ap.add_argument("--json", help="write every run's numbers here")
