@@ -70,15 +70,7 @@ def build_model(config: dict, comm: MPI.Comm) -> Model:
     state.velocity[:] = [dist.get(f"initial velocity {a}", 0.0) for a in "xyz"]  # [m/s]
     top = float(np.max(state.x[:, 2] + state.l[:, 2]))
     materials, density, gravity = layered_materials(config, state, top)
-    traction = None
-    plane = config["Solver"].get("traction plane", "none")
-    if plane != "none":
-        from mpmx.fem.background import PLANES
-
-        axis, side = PLANES[plane]
-        face = state.X0[:, axis] + (1 if side else -1) * state.l0[:, axis]
-        coord = float(face.max() if side else face.min())  # the whole body is still on every rank
-        traction = (axis, side, coord, np.array([config["Solver"][f"traction {a}"] for a in "xyz"]))
+    traction = traction_of(config, state)
 
     background = Background(grid, comm)
     # each GIMP belongs to the rank owning the cell that holds its centre
@@ -135,6 +127,20 @@ def rigid_bodies_of(config: dict, top: float) -> tuple[list, list]:
     blocks = rigid_bodies(config)
     where = "Rigid bodies[{}]" if config.get("Rigid bodies") is not None else "Rigid body"
     return blocks, [RigidBody.from_block(b, top, where.format(j)) for j, b in enumerate(blocks)]
+
+
+def traction_of(config: dict, state) -> tuple | None:
+    """``Solver.traction plane``: (axis, side, coordinate of the body's face [m], traction (3,)
+    [Pa]) from the initial GIMPs (all of them, on every rank), or None."""
+    plane = config["Solver"].get("traction plane", "none")
+    if plane == "none":
+        return None
+    from mpmx.fem.background import PLANES
+
+    axis, side = PLANES[plane]
+    face = state.X0[:, axis] + (1 if side else -1) * state.l0[:, axis]
+    coord = float(face.max() if side else face.min())  # the whole body is still on every rank
+    return axis, side, coord, np.array([config["Solver"][f"traction {a}"] for a in "xyz"])
 
 
 def friction_histories(bodies: list) -> list:

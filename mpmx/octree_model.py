@@ -31,7 +31,7 @@ import numpy as np
 
 from mpmx.errors import StepFailure, collective
 from mpmx.grid import StructuredGrid
-from mpmx.octree import Octree, gimp_basis, split_to_leaves
+from mpmx.octree import CORNERS, Octree, gimp_basis, split_to_leaves
 from mpmx.octree_parallel import GimpSlabs, localise, owned, summed
 from mpmx.octree_system import (OctreeMesh, OctreeStepSystem, corners_on_leaves,
                                 ghost_face_entries, reduce_stencils)
@@ -233,7 +233,8 @@ def build_octree_model(config: dict, comm):
     the uniform grid (:class:`OctreeBackground`) and ``model.octree`` set."""
     from mpmx.dynamics.timeline import time_line
     from mpmx.loading import load_path
-    from mpmx.model import Model, friction_histories, initial_stress, layered_materials, rigid_bodies_of
+    from mpmx.model import (Model, friction_histories, initial_stress, layered_materials, rigid_bodies_of,
+                            traction_of)
 
     kind, base_h, levels = octree_settings(config)
     mesh_cfg = config["Mesh"]
@@ -259,7 +260,9 @@ def build_octree_model(config: dict, comm):
     tree = _refine_partial(step_tree(run, bodies), g_origin, g_origin + g_extent)
     state = gimps_on_leaves(tree, g_origin, g_extent, base.h, per)  # every rank: all of them
     run.next_gid = state.size
+    traction = traction_of(config, state)  # (from every GIMP)
     state = slabs.own(state, comm.rank)
+    state.velocity[:] = [dist.get(f"initial velocity {a}", 0.0) for a in "xyz"]  # [m/s]
 
     materials, density, gravity = layered_materials(config, state, top)
     initial_stress(config, state, materials, density, gravity, top, comm)
@@ -271,7 +274,8 @@ def build_octree_model(config: dict, comm):
                   penalty_factor=bodies[0].normal_penalty if bodies else 0.0,
                   ghost_value=config["Solver"]["ghost factor"] * min(m.E for m in materials),
                   ghost_fill=float(config["Solver"]["ghost fill threshold"]), gravity=gravity,
-                  density=density, path=path, traction=None, friction=friction, timeline=timeline)
+                  density=density, path=path, traction=traction, friction=friction,
+                  timeline=timeline)
     model.octree = run
     run.mesh = background.mesh
     return model
@@ -371,7 +375,7 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     from mpmx.contact import free_body
     from mpmx.dynamics.stepping import step_system
     from mpmx.rigid_modes import owned_modes
-    from mpmx.simulation import StepSetup, contact_search, place_bodies
+    from mpmx.simulation import StepSetup, contact_search, place_bodies, traction_forces
 
     run, timer, comm = model.octree, model.timer, model.background.comm
     with timer("octree"):
@@ -413,6 +417,9 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     system = OctreeStepSystem(model.state, model.materials, mesh, basis, ghost, corners,
                               model.bodies, timer=timer, body_force=body_force, eig_hint=model.eig_hint,
                               touched=touched)
+    points = traction_forces(model, t_end)
+    if points is not None:  # a traction: forces at points of the GIMPs' faces
+        system.f_body += point_loads(mesh, touched, *points[1:])
     if model.free_steps:  # the free bodies' dofs join the Newton system
         system = free_body.CoupledSystem(system, model.bodies, model.free_steps, comm)
     log.contact_sparse()
@@ -425,6 +432,29 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     system = step_system(model, system, fixed, t_end, dt)  # + the inertia in a dynamic stage
     return StepSetup(system=system, fixed=fixed, active_cells=loc.active, fill=loc.fill,
                      n_isolated=loc.n_isolated)
+
+
+def point_loads(mesh: OctreeMesh, touched: np.ndarray, x: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """(3 t,) the forces ``f`` (k, 3) [N] at the points ``x`` (k, 3) [m] (a traction's, on this
+    rank's GIMPs' faces) on the dofs of the free nodes ``touched`` (t,): the Q1 weights of the
+    leaf holding each point, folded through T (as a contact corner's). A point's leaf is one
+    its GIMP overlaps, so its nodes are among the touched ones; a node weighted zero (a point on
+    a leaf face) may not be, and is dropped."""
+    out = np.zeros(3 * touched.size)
+    if x.shape[0] == 0:
+        return out
+    tree = mesh.tree
+    eps = 1e-12 * tree.n * tree.base_h
+    X = np.clip(x, tree.origin + eps, tree.origin + tree.n * tree.base_h - eps)
+    leaf = tree.locate(X)
+    size = tree.sizes()[leaf]
+    xi = np.clip((X - (tree.origin + tree.anchors[leaf] * tree.h)) / size[:, None], 0.0, 1.0)
+    N8 = np.prod(np.where(CORNERS[None] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
+    nodes, N = mesh.reduce_padded(mesh.conn[leaf], N8[:, :, None])
+    pos = np.clip(np.searchsorted(touched, nodes), 0, touched.size - 1)
+    w = np.where(touched[pos] == nodes, N[:, :, 0], 0.0)
+    dofs = 3 * pos[:, :, None] + np.arange(3)
+    return np.bincount(dofs.ravel(), weights=(w[:, :, None] * f[:, None, :]).ravel(), minlength=out.size)
 
 
 def restore_leaves(model, levels: np.ndarray, anchors: np.ndarray, next_gid: int, history) -> None:

@@ -357,3 +357,39 @@ def test_dynamic_stages_on_the_octree(tmp_path):
     assert F.max() > 2 * m * g and np.any(off[np.argmax(F):])  # it hit, and left the block
     drop = m * g * 0.002
     assert np.abs(E[off] - np.asarray(dy["strain_energy"])[0]).max() < 0.01 * drop
+
+
+def test_traction_on_the_octree(tmp_path, capfd):
+    """A 1e5 Pa pressure on the top of a confined column (tests/test_gravity.py): on the
+    uniform octree the structured path's stresses to 1e-10; refined to 0.05 m at the top (a
+    plate held 0.1 m above the column, refinement buffer 0.1 m: hanging nodes on the loaded
+    face and below it) sigma_zz = -1e5 Pa in every GIMP to 1e-8."""
+    from test_gravity import column
+
+    def edit(d, mesh):
+        column(0.1)(d)
+        d["Mesh"].update(mesh)
+        d["Material"]["layers"][0]["assigned material properties"] = {"E": 1e7, "nu": 0.3}
+        d["Solver"].update({"load type": "traction", "gravity z": 0.0, "traction plane": "pos z-plane",
+                            "traction z": -1e5, "number of increments": 2})
+    plate = trimesh.creation.box(extents=(0.1, 0.1, 0.02))
+    plate.apply_translation((0.1, 0.1, 1.1))
+    (tmp_path / "graded").mkdir(parents=True)
+    plate.export(tmp_path / "graded" / "plate.stl")
+    graded = {"adaptivity": "rigid body surface", "dx refined": 0.05, "base element size": 0.1,
+              "refinement buffer": 0.1, "domain size z": 1.2}
+
+    def with_plate(d):
+        edit(d, graded)
+        d["Rigid body"] = {"geometry": "plate.stl", "placement": "as given"}
+    out = {}
+    for kind, mesh in (("none", {}), ("uniform", {"adaptivity": "uniform"})):
+        out[kind] = mpmx.run(write_input(tmp_path / kind, lambda d: edit(d, mesh)), quiet=True)
+    capfd.readouterr()
+    out["graded"] = mpmx.run(write_input(tmp_path / "graded", with_plate), quiet=False)
+    log = capfd.readouterr().out
+    s0, s1 = out["none"].state.sigma, out["uniform"].state.sigma
+    assert np.abs(s1 - s0).max() < 1e-10 * np.abs(s0).max()
+    levels = log.split("octree: ")[1].split("(by level ")[1].split(")")[0].split("/")
+    assert int(levels[0]) > 0 and int(levels[1]) > 0  # graded: base cells and refined leaves
+    assert np.allclose(out["graded"].state.sigma[:, 2, 2], -1e5, rtol=1e-8)

@@ -290,6 +290,3 @@ def _check_octree(config: dict[str, Any], errors: list[str]) -> None:
     if solver.get("F-bar", "no") == "yes":
         errors.append("Solver.F-bar: not available on the octree mesh yet (Mesh.adaptivity "
                       f"{kind!r}); use 'no' or 'adaptivity': 'none'")
-    if solver.get("traction plane", "none") not in ("none", _INVALID):
-        errors.append("Solver.traction plane: not available on the octree mesh yet "
-                      f"(Mesh.adaptivity {kind!r}); use 'none' or 'adaptivity': 'none'")
