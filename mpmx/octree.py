@@ -126,17 +126,26 @@ class Octree:
         if cache is None or cache[0] is not self.levels:
             keys = self._cell_keys(self.levels, self.anchors >> (self.max_level - self.levels)[:, None])
             order = np.argsort(keys)
-            cache = (self.levels, order, keys[order], np.unique(self.levels)[::-1])
+            cache = (self.levels, order, keys[order], np.ascontiguousarray(np.unique(self.levels)[::-1]))
             self.__dict__["_lookup_cache"] = cache
         return cache[1:]
 
-    def locate_lattice(self, points: np.ndarray) -> np.ndarray:
+    def locate_lattice(self, points: np.ndarray, compiled: bool | None = None) -> np.ndarray:
         """(k,) index of the leaf holding each lattice cell ``points`` (k, 3) int64 (the lattice
-        cell whose lowest corner is the point), -1 outside the domain."""
+        cell whose lowest corner is the point), -1 outside the domain. ``compiled`` (default:
+        when numba is there): :func:`mpmx.octree_compiled.locate_cells`, point by point; this
+        method's numpy code is its twin."""
+        from mpmx import octree_compiled
+
         points = np.asarray(points, dtype=np.int64)
+        order, sorted_keys, present = self._lookup()
+        if octree_compiled.AVAILABLE if compiled is None else compiled:
+            out = np.empty(len(points), dtype=np.int64)
+            octree_compiled.locate_cells(np.ascontiguousarray(points.reshape(-1, 3)), self.n, self.max_level,
+                                         sorted_keys, order, present, self.anchors, self.levels, out)
+            return out
         out = np.full(len(points), -1, dtype=np.int64)
         inside = np.all((points >= 0) & (points < (self.n << self.max_level)), axis=1)
-        order, sorted_keys, present = self._lookup()
         for level in present:
             todo = np.flatnonzero(inside & (out < 0))
             if todo.size == 0:
@@ -311,6 +320,22 @@ def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: in
         first_gid += int(which.sum())
 
 
+def clipped_boxes(tree: Octree, x: np.ndarray, l: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The GIMP boxes ``x +/- l`` (N, 3) clipped to the domain (centres, half-widths: the basis
+    is spread over what remains, as in mpmx.gimp) and the (N, 8) leaves of their corners
+    (pulled in by 1e-9, corner c at offset (c & 1, c >> 1 & 1, c >> 2 & 1)); ValueError when a
+    box lies outside the octree."""
+    top = tree.origin + tree.n * tree.base_h
+    lo, hi = np.maximum(x - l, tree.origin), np.minimum(x + l, top)
+    x, l = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    pts = x[:, None, :] + l[:, None, :] * ((2.0 * CORNERS[None] - 1.0) * (1.0 - 1e-9))
+    leaf = tree.locate(pts.reshape(-1, 3)).reshape(x.shape[0], 8)
+    if np.any(leaf < 0) or np.any(l <= 0.0):
+        bad = np.any(leaf < 0, axis=1) | np.any(l <= 0.0, axis=1)
+        raise ValueError(f"{int(bad.sum())} GIMP domain(s) lie outside the octree")
+    return x, l, leaf
+
+
 def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pieces: bool = False,
                compiled: bool | None = None):
     """The GIMP basis on the leaves: for each GIMP box ``x +/- l`` (N, 3), the leaf nodes it
@@ -327,16 +352,9 @@ def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pie
     ``compiled`` (default: when numba is there): :func:`mpmx.octree_compiled.leaf_pieces`,
     the same arithmetic GIMP by GIMP; this function's numpy code is its twin."""
     n = x.shape[0]
-    top = tree.origin + tree.n * tree.base_h
-    lo, hi = np.maximum(x - l, tree.origin), np.minimum(x + l, top)  # clipped to the domain,
-    x, l = 0.5 * (lo + hi), 0.5 * (hi - lo)  # the basis spread over what remains (as mpmx.gimp)
+    x0, l0 = x, l
+    x, l, leaf = clipped_boxes(tree, x, l)
     h = tree.h
-    # the cut plane per axis: a face of a leaf at one of the 8 box corners, inside the box
-    pts = x[:, None, :] + l[:, None, :] * ((2.0 * CORNERS[None] - 1.0) * (1.0 - 1e-9))
-    leaf = tree.locate(pts.reshape(-1, 3)).reshape(n, 8)
-    if np.any(leaf < 0) or np.any(l <= 0.0):
-        bad = np.any(leaf < 0, axis=1) | np.any(l <= 0.0, axis=1)
-        raise ValueError(f"{int(bad.sum())} GIMP domain(s) lie outside the octree")
     from mpmx import octree_compiled
 
     if octree_compiled.AVAILABLE if compiled is None else compiled:
@@ -347,6 +365,8 @@ def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pie
                                     np.ascontiguousarray(conn, dtype=np.int64), float(h),
                                     nodes, S, G, piece_leaf, piece_w)
         return (nodes, S, G, piece_leaf, piece_w) if pieces else (nodes, S, G)
+    lo = np.maximum(x0 - l0, tree.origin)  # the clipped box
+    hi = np.minimum(x0 + l0, tree.origin + tree.n * tree.base_h)
     leaf_lo = tree.origin + tree.anchors[leaf] * h  # (n, 8, 3)
     leaf_hi = leaf_lo + tree.sizes()[leaf][..., None]
     cut = np.full((n, 3), np.nan)

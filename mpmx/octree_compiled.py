@@ -1,10 +1,71 @@
-"""Compiled (numba) kernel of the octree's GIMP basis (:func:`mpmx.octree.gimp_basis`), with
-the numpy code there as its checked twin (``tests/test_octree_system.py``)."""
+"""Compiled (numba) kernels of the octree's step setup, each with its numpy twin
+(``tests/test_octree_system.py`` checks them against each other): the GIMP basis on the leaves
+(:func:`mpmx.octree.gimp_basis`) and its reduction through T
+(:meth:`mpmx.octree_system.OctreeMesh.reduce`), fused in :func:`folded_pieces`; the point
+location (:meth:`mpmx.octree.Octree.locate_lattice`); the block pattern and AIJ layout of the
+Newton matrix (:meth:`mpmx.octree_system.OctreeStepSystem._build_pattern`)."""
 from __future__ import annotations
 
 import numpy as np
 
 from mpmx.compiled import AVAILABLE, _njit  # noqa: F401 (AVAILABLE: re-exported)
+
+
+@_njit
+def _gimp_pieces(x, l, leaf, leaf_lo, leaf_size, conn, h, bounds, nodes, S, G, piece_leaf, piece_w,
+                 live_only):
+    """One GIMP of :func:`leaf_pieces`: box ``x`` +/- ``l`` (3,), corner leaves ``leaf`` (8,);
+    writes ``nodes`` (64,), ``S`` (64,), ``G`` (64, 3) (with ``live_only``, only those of the
+    pieces of positive volume), ``piece_leaf``, ``piece_w`` (8,); ``bounds`` (3, 3) scratch."""
+    vol = 1.0
+    for d in range(3):
+        lo = x[d] - l[d]
+        hi = x[d] + l[d]
+        vol *= hi - lo
+        cut = -np.inf
+        for c in range(8):
+            e = leaf[c]
+            for face in (leaf_lo[e, d], leaf_lo[e, d] + leaf_size[e]):
+                if face > lo + 1e-9 * h and face < hi - 1e-9 * h and face > cut:
+                    cut = face
+        bounds[d, 0] = lo
+        bounds[d, 1] = cut if cut > -np.inf else hi
+        bounds[d, 2] = hi
+    for i in range(2):
+        for j in range(2):
+            for k in range(2):
+                p = 4 * i + 2 * j + k
+                w = 1.0
+                a0, b0 = bounds[0, i], bounds[0, i + 1]
+                a1, b1 = bounds[1, j], bounds[1, j + 1]
+                a2, b2 = bounds[2, k], bounds[2, k + 1]
+                w *= b0 - a0
+                w *= b1 - a1
+                w *= b2 - a2
+                w /= vol
+                e = leaf[i + 2 * j + 4 * k]
+                sz = leaf_size[e]
+                xi0 = (0.5 * (a0 + b0) - leaf_lo[e, 0]) / sz
+                xi1 = (0.5 * (a1 + b1) - leaf_lo[e, 1]) / sz
+                xi2 = (0.5 * (a2 + b2) - leaf_lo[e, 2]) / sz
+                piece_leaf[p] = e
+                piece_w[p] = w
+                if live_only and w <= 0.0:
+                    continue
+                for a in range(8):
+                    o0, o1, o2 = a & 1, (a >> 1) & 1, (a >> 2) & 1
+                    f0 = xi0 if o0 else 1.0 - xi0
+                    f1 = xi1 if o1 else 1.0 - xi1
+                    f2 = xi2 if o2 else 1.0 - xi2
+                    s0 = 1.0 if o0 else -1.0
+                    s1 = 1.0 if o1 else -1.0
+                    s2 = 1.0 if o2 else -1.0
+                    col = 8 * p + a
+                    nodes[col] = conn[e, a]
+                    S[col] = w * f0 * f1 * f2
+                    G[col, 0] = w * s0 * f1 * f2 / sz
+                    G[col, 1] = w * f0 * s1 * f2 / sz
+                    G[col, 2] = w * f0 * f1 * s2 / sz
 
 
 @_njit
@@ -15,56 +76,50 @@ def leaf_pieces(x, l, leaf, leaf_lo, leaf_size, conn, h, nodes, S, G, piece_leaf
     of their leaves at their centroids, written to ``nodes`` (n, 64), ``S`` (n, 64), ``G``
     (n, 64, 3), ``piece_leaf``, ``piece_w`` (n, 8); piece p = 4 i + 2 j + k holds corner
     i + 2 j + 4 k (the order of the numpy twin)."""
-    n = x.shape[0]
     bounds = np.empty((3, 3))  # per axis: lo, cut (or hi), hi
-    for q in range(n):
-        vol = 1.0
-        for d in range(3):
-            lo = x[q, d] - l[q, d]
-            hi = x[q, d] + l[q, d]
-            vol *= hi - lo
-            cut = -np.inf
-            for c in range(8):
-                e = leaf[q, c]
-                for face in (leaf_lo[e, d], leaf_lo[e, d] + leaf_size[e]):
-                    if face > lo + 1e-9 * h and face < hi - 1e-9 * h and face > cut:
-                        cut = face
-            bounds[d, 0] = lo
-            bounds[d, 1] = cut if cut > -np.inf else hi
-            bounds[d, 2] = hi
-        for i in range(2):
-            for j in range(2):
-                for k in range(2):
-                    p = 4 * i + 2 * j + k
-                    ii = (i, j, k)
-                    w = 1.0
-                    cen = np.empty(3)
-                    for d in range(3):
-                        a, b = bounds[d, ii[d]], bounds[d, ii[d] + 1]
-                        w *= b - a
-                        cen[d] = 0.5 * (a + b)
-                    w /= vol
-                    e = leaf[q, i + 2 * j + 4 * k]
-                    sz = leaf_size[e]
-                    xi0 = (cen[0] - leaf_lo[e, 0]) / sz
-                    xi1 = (cen[1] - leaf_lo[e, 1]) / sz
-                    xi2 = (cen[2] - leaf_lo[e, 2]) / sz
-                    piece_leaf[q, p] = e
-                    piece_w[q, p] = w
-                    for a in range(8):
-                        o0, o1, o2 = a & 1, (a >> 1) & 1, (a >> 2) & 1
-                        f0 = xi0 if o0 else 1.0 - xi0
-                        f1 = xi1 if o1 else 1.0 - xi1
-                        f2 = xi2 if o2 else 1.0 - xi2
-                        s0 = 1.0 if o0 else -1.0
-                        s1 = 1.0 if o1 else -1.0
-                        s2 = 1.0 if o2 else -1.0
-                        col = 8 * p + a
-                        nodes[q, col] = conn[e, a]
-                        S[q, col] = w * f0 * f1 * f2
-                        G[q, col, 0] = w * s0 * f1 * f2 / sz
-                        G[q, col, 1] = w * f0 * s1 * f2 / sz
-                        G[q, col, 2] = w * f0 * f1 * s2 / sz
+    for q in range(x.shape[0]):
+        _gimp_pieces(x[q], l[q], leaf[q], leaf_lo, leaf_size, conn, h, bounds, nodes[q], S[q], G[q],
+                     piece_leaf[q], piece_w[q], False)
+
+
+@_njit
+def _fold_one(nodes, S, G, piece_w, indptr, indices, data, out_nodes, out_vals):
+    """One GIMP of :func:`fold_rows` (``nodes``, ``S`` (k,), ``G`` (k, 3), ``piece_w`` (k / 8,)
+    into ``out_nodes`` (w,), ``out_vals`` (w, 4)): the number of free nodes, -1 beyond w."""
+    w = out_nodes.shape[0]
+    m = 0
+    for e in range(nodes.shape[0]):
+        if piece_w[e // 8] <= 0.0:
+            continue
+        a = nodes[e]
+        for t in range(indptr[a], indptr[a + 1]):
+            j = indices[t]
+            wt = data[t]
+            r = 0
+            while r < m and out_nodes[r] != j:
+                r += 1
+            if r == m:
+                if m == w:
+                    return -1
+                out_nodes[m] = j
+                for v in range(4):
+                    out_vals[m, v] = 0.0
+                m += 1
+            out_vals[r, 0] += S[e] * wt
+            for v in range(3):
+                out_vals[r, 1 + v] += G[e, v] * wt
+    for r in range(1, m):  # insertion sort by free node
+        r2 = r
+        while r2 > 0 and out_nodes[r2 - 1] > out_nodes[r2]:
+            tmp = out_nodes[r2 - 1]
+            out_nodes[r2 - 1] = out_nodes[r2]
+            out_nodes[r2] = tmp
+            for v in range(4):
+                x = out_vals[r2 - 1, v]
+                out_vals[r2 - 1, v] = out_vals[r2, v]
+                out_vals[r2, v] = x
+            r2 -= 1
+    return m
 
 
 @_njit
@@ -75,41 +130,253 @@ def fold_rows(nodes, S, G, piece_w, indptr, indices, data, out_nodes, out_vals, 
     ``indptr``, ``indices``, ``data``) onto free nodes, duplicates summed, sorted by free node:
     ``out_nodes`` (n, w), ``out_vals`` (n, w, 4) (S, then grad S), ``count`` (n,). Returns -1,
     or the first GIMP with more than w free nodes."""
-    n, k = nodes.shape
-    c = 4
-    w = out_nodes.shape[1]
-    for q in range(n):
-        m = 0
-        for e in range(k):
-            if piece_w[q, e // 8] <= 0.0:
-                continue
-            a = nodes[q, e]
-            for t in range(indptr[a], indptr[a + 1]):
-                j = indices[t]
-                wt = data[t]
-                r = 0
-                while r < m and out_nodes[q, r] != j:
-                    r += 1
-                if r == m:
-                    if m == w:
-                        return q
-                    out_nodes[q, m] = j
-                    for v in range(c):
-                        out_vals[q, m, v] = 0.0
-                    m += 1
-                out_vals[q, r, 0] += S[q, e] * wt
-                for v in range(3):
-                    out_vals[q, r, 1 + v] += G[q, e, v] * wt
-        for r in range(1, m):  # insertion sort by free node
-            r2 = r
-            while r2 > 0 and out_nodes[q, r2 - 1] > out_nodes[q, r2]:
-                tmp = out_nodes[q, r2 - 1]
-                out_nodes[q, r2 - 1] = out_nodes[q, r2]
-                out_nodes[q, r2] = tmp
-                for v in range(c):
-                    x = out_vals[q, r2 - 1, v]
-                    out_vals[q, r2 - 1, v] = out_vals[q, r2, v]
-                    out_vals[q, r2, v] = x
-                r2 -= 1
+    for q in range(nodes.shape[0]):
+        m = _fold_one(nodes[q], S[q], G[q], piece_w[q], indptr, indices, data, out_nodes[q], out_vals[q])
+        if m < 0:
+            return q
         count[q] = m
     return -1
+
+
+@_njit
+def folded_pieces(x, l, leaf, leaf_lo, leaf_size, conn, h, indptr, indices, data, width,
+                  piece_leaf, piece_w, count):
+    """:func:`leaf_pieces` then :func:`fold_rows`, GIMP by GIMP, without the (n, 64) arrays:
+    ``piece_leaf``, ``piece_w`` (n, 8) and ``count`` (n,) are written, and the reduced
+    stencils are returned packed, GIMP after GIMP: (sum count,) free nodes and (sum count, 4)
+    values (S, grad S). ``width``: the most free nodes of one GIMP (64 times the longest row
+    of T is safe)."""
+    n = x.shape[0]
+    bounds = np.empty((3, 3))
+    nodes, S, G = np.empty(64, dtype=np.int64), np.empty(64), np.empty((64, 3))
+    bn, bv = np.empty(width, dtype=np.int64), np.empty((width, 4))
+    cols, vals = np.empty(max(27 * n, 64), dtype=np.int64), np.empty((max(27 * n, 64), 4))
+    pos = 0
+    for q in range(n):
+        _gimp_pieces(x[q], l[q], leaf[q], leaf_lo, leaf_size, conn, h, bounds, nodes, S, G,
+                     piece_leaf[q], piece_w[q], True)
+        m = _fold_one(nodes, S, G, piece_w[q], indptr, indices, data, bn, bv)
+        if pos + m > cols.size:  # grow
+            c2, v2 = np.empty(2 * cols.size + m, dtype=np.int64), np.empty((2 * cols.size + m, 4))
+            c2[:pos], v2[:pos] = cols[:pos], vals[:pos]
+            cols, vals = c2, v2
+        cols[pos:pos + m] = bn[:m]
+        vals[pos:pos + m] = bv[:m]
+        pos += m
+        count[q] = m
+    return cols[:pos], vals[:pos]
+
+
+@_njit
+def locate_cells(points, n, max_level, sorted_keys, order, present, anchors, levels, out):
+    """The leaf holding each lattice cell ``points`` (k, 3) int64 (-1 outside the domain of
+    ``n`` (3,) base cells), written to ``out`` (k,) (the numpy twin:
+    :meth:`mpmx.octree.Octree.locate_lattice`): per point, the cell key at each level of
+    ``present`` (finest first) is looked up in the leaves' ``sorted_keys`` (``order``: their
+    leaf index), after a check of the previous point's leaf (``anchors`` (m, 3), ``levels``
+    (m,)), which the corners of one GIMP box usually share."""
+    k = points.shape[0]
+    nk = sorted_keys.size
+    last = -1
+    for q in range(k):
+        p0, p1, p2 = points[q, 0], points[q, 1], points[q, 2]
+        if (p0 < 0 or p1 < 0 or p2 < 0 or p0 >= (n[0] << max_level) or p1 >= (n[1] << max_level)
+                or p2 >= (n[2] << max_level)):
+            out[q] = -1
+            continue
+        if last >= 0:
+            s = 1 << (max_level - levels[last])
+            a = anchors[last]
+            if a[0] <= p0 < a[0] + s and a[1] <= p1 < a[1] + s and a[2] <= p2 < a[2] + s:
+                out[q] = last
+                continue
+        found = -1
+        for level in present:
+            sh = max_level - level
+            m0, m1 = n[0] << level, n[1] << level
+            key = (((p2 >> sh) * m1 + (p1 >> sh)) * m0 + (p0 >> sh)) * (max_level + 1) + level
+            pos = np.searchsorted(sorted_keys, key)
+            if pos < nk and sorted_keys[pos] == key:
+                found = order[pos]
+                break
+        out[q] = found
+        if found >= 0:
+            last = found
+
+
+@_njit
+def _incidence(f, cliques, clique_ptr):
+    """(f + 1,) CSR pointer and the cliques holding each node (each clique once per entry)."""
+    ptr = np.zeros(f + 1, dtype=np.int64)
+    for i in range(cliques.size):
+        ptr[cliques[i] + 1] += 1
+    for r in range(f):
+        ptr[r + 1] += ptr[r]
+    fill = ptr[:-1].copy()
+    inc = np.empty(cliques.size, dtype=np.int64)
+    for c in range(clique_ptr.size - 1):
+        for i in range(clique_ptr[c], clique_ptr[c + 1]):
+            a = cliques[i]
+            inc[fill[a]] = c
+            fill[a] += 1
+    return ptr, inc
+
+
+@_njit
+def block_pattern(f, cliques, clique_ptr, extra_ptr, extra_cols):
+    """The block pattern (CSR ``indptr`` (f + 1,), ``indices``, columns ascending per row) of
+    the diagonal, every pair of nodes within a clique (clique c: ``cliques[clique_ptr[c]:
+    clique_ptr[c + 1]]``, repeats allowed) and the entries of the CSR (``extra_ptr``,
+    ``extra_cols``) (f rows; empty for none): np.unique of their keys row * f + col, row by row
+    (the numpy twin: :meth:`mpmx.octree_system.OctreeStepSystem._build_pattern`)."""
+    inc_ptr, inc = _incidence(f, cliques, clique_ptr)
+    mark = np.full(f, -1, dtype=np.int64)
+    indptr = np.zeros(f + 1, dtype=np.int64)
+    for sweep in range(2):  # count, then fill
+        if sweep == 1:
+            for r in range(f):
+                indptr[r + 1] += indptr[r]
+            indices = np.empty(indptr[f], dtype=np.int64)
+            mark[:] = -1
+        else:
+            indices = np.empty(0, dtype=np.int64)
+        for r in range(f):
+            m = 0
+            start = indptr[r]
+            mark[r] = r
+            if sweep == 1:
+                indices[start] = r
+            m += 1
+            for t in range(inc_ptr[r], inc_ptr[r + 1]):
+                c = inc[t]
+                for i in range(clique_ptr[c], clique_ptr[c + 1]):
+                    j = cliques[i]
+                    if mark[j] != r:
+                        mark[j] = r
+                        if sweep == 1:
+                            indices[start + m] = j
+                        m += 1
+            if extra_ptr.size > 1:
+                for t in range(extra_ptr[r], extra_ptr[r + 1]):
+                    j = extra_cols[t]
+                    if mark[j] != r:
+                        mark[j] = r
+                        if sweep == 1:
+                            indices[start + m] = j
+                        m += 1
+            if sweep == 0:
+                indptr[r + 1] = m
+            else:
+                indices[start:start + m] = np.sort(indices[start:start + m])
+    return indptr, indices
+
+
+@_njit
+def block_slots(indptr, indices, block_base, stencils, out):
+    """``out`` (c s s,) = ``block_base`` of block (u, t) of every stencil of ``stencils`` (c, s)
+    (the position of column t in row u of the CSR pattern ``indptr``, ``indices``, columns
+    ascending), flat over (stencil, u, t)."""
+    c, s = stencils.shape
+    for e in range(c):
+        for u in range(s):
+            a = stencils[e, u]
+            lo, hi = indptr[a], indptr[a + 1]
+            for t in range(s):
+                pos = lo + np.searchsorted(indices[lo:hi], stencils[e, t])
+                out[(e * s + u) * s + t] = block_base[pos]
+
+
+def pattern_csr(f: int, cliques: list, extra=None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`block_pattern` of the diagonal of f nodes, the node pairs within each row of the
+    arrays ``cliques`` ((c, s) int each) and the stored entries of ``extra`` (scipy CSR (f, f)
+    or None): (f + 1,) indptr and the columns, ascending per row."""
+    flat = np.concatenate([np.asarray(c, dtype=np.int64).ravel() for c in cliques]
+                          + [np.zeros(0, dtype=np.int64)])
+    ptr = np.cumsum(np.concatenate([[0]] + [np.full(len(c), np.shape(c)[1], dtype=np.int64)
+                                            for c in cliques])).astype(np.int64)
+    if extra is None:
+        e_ptr, e_cols = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    else:
+        e_ptr, e_cols = extra.indptr.astype(np.int64), extra.indices.astype(np.int64)
+    return block_pattern(int(f), flat, ptr, e_ptr, e_cols)
+
+
+def stencil_slots(indptr: np.ndarray, indices: np.ndarray, block_base: np.ndarray,
+                  stencils: np.ndarray) -> np.ndarray:
+    """(c s s,) int32 :func:`block_slots` of ``stencils`` (c, s)."""
+    out = np.empty(stencils.size * stencils.shape[1], dtype=np.int64)
+    block_slots(indptr.astype(np.int64), indices.astype(np.int64), block_base.astype(np.int64),
+                np.ascontiguousarray(stencils, dtype=np.int64), out)
+    return out.astype(np.int32)
+
+
+def pattern_numpy(f: int, cliques: list, extra=None) -> tuple[np.ndarray, np.ndarray]:
+    """The numpy twin of :func:`pattern_csr`: np.unique of the keys row * f + col."""
+    keys = [np.arange(f, dtype=np.int64) * (f + 1)]  # the diagonal (Dirichlet rows)
+    keys += [(np.asarray(c, dtype=np.int64)[:, :, None] * f + np.asarray(c)[:, None, :]).ravel() for c in cliques]
+    if extra is not None:
+        coo = extra.tocoo()
+        keys.append(coo.row.astype(np.int64) * f + coo.col)
+    keys = np.unique(np.concatenate(keys))
+    return np.concatenate([[0], np.cumsum(np.bincount(keys // f, minlength=f))]).astype(np.int64), keys % f
+
+
+def slots_numpy(indptr: np.ndarray, indices: np.ndarray, block_base: np.ndarray,
+                stencils: np.ndarray) -> np.ndarray:
+    """The numpy twin of :func:`stencil_slots`: a search of the keys row * f + col."""
+    f = indptr.size - 1
+    keys = np.repeat(np.arange(f, dtype=np.int64), np.diff(indptr)) * f + indices
+    k = (stencils[:, :, None] * f + stencils[:, None, :]).ravel()
+    return block_base[np.searchsorted(keys, k)].astype(np.int32)
+
+
+@_njit
+def aij_layout(indptr, indices, aij_indptr, aij_indices, block_base):
+    """The scalar AIJ layout of the 3 x 3 block CSR pattern (``indptr``, ``indices``): row
+    pointer ``aij_indptr`` (3 f + 1,), columns ``aij_indices`` (9 nnzb,) and the AIJ offset of
+    entry (0, 0) of every block ``block_base`` (nnzb,) (the numpy twin: :func:`aij_numpy`)."""
+    f = indptr.size - 1
+    aij_indptr[0] = 0
+    for r in range(f):
+        lo, hi = indptr[r], indptr[r + 1]
+        w = 3 * (hi - lo)
+        for i in range(3):
+            aij_indptr[3 * r + i + 1] = 9 * lo + (i + 1) * w
+            base = 9 * lo + i * w
+            for j in range(lo, hi):
+                for k in range(3):
+                    aij_indices[base + 3 * (j - lo) + k] = 3 * indices[j] + k
+        for j in range(lo, hi):
+            block_base[j] = 9 * lo + 3 * (j - lo)
+
+
+def aij_numpy(indptr: np.ndarray, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(aij_indptr, aij_indices, block_base) of :func:`aij_layout`, vectorised."""
+    f, nnzb = indptr.size - 1, indices.size
+    per_row = np.diff(indptr).astype(np.int64)
+    start = indptr[:-1].astype(np.int64)
+    rows = np.repeat(np.arange(f), per_row)
+    block_base = 9 * start[rows] + 3 * (np.arange(nnzb) - start[rows])
+    aij_indptr = np.concatenate([[0], np.cumsum(np.repeat(3 * per_row, 3))]).astype(np.int64)
+    cols = (3 * indices.astype(np.int64)[:, None] + np.arange(3)).ravel()
+    length = np.repeat(3 * per_row, 3)
+    idx = np.arange(9 * nnzb) - np.repeat(aij_indptr[:-1], length) + np.repeat(np.repeat(3 * start, 3), length)
+    return aij_indptr, cols[idx], block_base
+
+
+def block_layout(f: int, cliques: list, extra=None, compiled: bool = True) -> dict:
+    """The pattern of the Newton matrix and its AIJ layout: ``indptr`` (f + 1,) and ``indices``
+    (int32, the block CSR), ``keys`` (nnzb,) row * f + col (ascending), ``block_base``,
+    ``aij_indptr``, ``aij_indices`` (int32), compiled or by the numpy twins."""
+    indptr, indices = (pattern_csr if compiled else pattern_numpy)(f, cliques, extra)
+    if compiled:
+        aij_indptr = np.empty(3 * f + 1, dtype=np.int64)
+        aij_indices = np.empty(9 * indices.size, dtype=np.int64)
+        block_base = np.empty(indices.size, dtype=np.int64)
+        aij_layout(indptr, indices, aij_indptr, aij_indices, block_base)
+    else:
+        aij_indptr, aij_indices, block_base = aij_numpy(indptr, indices)
+    keys = np.repeat(np.arange(f, dtype=np.int64), np.diff(indptr)) * f + indices
+    return {"indptr": indptr.astype(np.int32), "indices": indices.astype(np.int32), "keys": keys,
+            "block_base": block_base, "aij_indptr": aij_indptr.astype(np.int32),
+            "aij_indices": aij_indices.astype(np.int32)}

@@ -26,9 +26,9 @@ import numpy as np
 
 from mpmx.errors import InputError, StepFailure
 from mpmx.grid import StructuredGrid
-from mpmx.octree import Octree, gimp_basis, split_to_leaves
+from mpmx.octree import Octree, split_to_leaves
 from mpmx.octree_system import (OctreeMesh, OctreeStepSystem, corners_on_leaves,
-                                ghost_face_entries, reduce_stencils)
+                                ghost_face_entries, leaf_basis)
 from mpmx.points import GimpState
 
 #: most levels below the base cells
@@ -286,7 +286,7 @@ def locate_on_leaves(model, mesh: OctreeMesh | None = None) -> LeafLocation:
         raise StepFailure(f"{int(gone.sum())} GIMP domain(s) left the background mesh "
                           f"(first id {int(st.gid[gone][0])})")
     try:
-        nodes, S, G, leaf, w = gimp_basis(tree, mesh.conn, st.x, st.l, pieces=True)
+        basis, leaf, w = leaf_basis(mesh, st.x, st.l)
     except ValueError as exc:
         raise StepFailure(str(exc)) from None
     has = w > 0.0
@@ -297,7 +297,7 @@ def locate_on_leaves(model, mesh: OctreeMesh | None = None) -> LeafLocation:
     shared = np.zeros(st.size, dtype=bool)
     np.logical_or.at(shared, pairs % st.size, per_leaf[pairs // st.size] > 1)
     active = fill > 0.0
-    return LeafLocation(basis=reduce_stencils(mesh, nodes, S, G, w), active=active,
+    return LeafLocation(basis=basis, active=active,
                         cut=active & (fill < model.ghost_fill), fill=fill,
                         n_isolated=int((~shared).sum()))
 

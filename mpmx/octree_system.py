@@ -32,7 +32,7 @@ from mpmx.assembly import TrialState, material_update
 from mpmx.contact.penalty import ContactCorners, narrow_phase
 from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid
-from mpmx.octree import CORNERS, Octree
+from mpmx.octree import CORNERS, Octree, clipped_boxes, gimp_basis
 from mpmx.octree_ghost import ghost_face_entries, leaf_faces  # noqa: F401 (re-exported)
 from mpmx.points import GimpState
 from mpmx.tensor import det_inv3
@@ -243,7 +243,14 @@ def reduce_stencils(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.nd
         mask = None if piece_w is None else np.repeat(piece_w > 0.0, 8, axis=1)
         out = mesh.reduce(nodes, np.concatenate([S[..., None], G], axis=2), mask)
     row, col, val = out
-    count = np.bincount(row, minlength=n)
+    return group_stencils(np.bincount(row, minlength=n), col, val)
+
+
+def group_stencils(count: np.ndarray, col: np.ndarray, val: np.ndarray) -> OctreeBasis:
+    """The reduced stencils of N GIMPs, ``count`` (N,) free nodes each, packed GIMP after GIMP
+    (free nodes ascending) as ``col`` (E,) and ``val`` (E, 4) (S, grad S), grouped by stencil
+    size and stencil."""
+    n = count.size
     first = np.concatenate([[0], np.cumsum(count)[:-1]])
     groups, offset = [], 0
     for s in np.unique(count):
@@ -259,6 +266,29 @@ def reduce_stencils(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.nd
                                   gradS=np.ascontiguousarray(v[..., 1:]), table_offset=offset))
         offset += stencils.size
     return OctreeBasis(groups=groups, num_gimps=n)
+
+
+def leaf_basis(mesh: OctreeMesh, x: np.ndarray, l: np.ndarray,
+               compiled: bool | None = None) -> tuple[OctreeBasis, np.ndarray, np.ndarray]:
+    """The reduced GIMP basis of the boxes ``x +/- l`` (N, 3) with the (N, 8) leaf and volume
+    fraction of each piece: :func:`mpmx.octree.gimp_basis` then :func:`reduce_stencils`, or
+    (``compiled``, default: when numba is there) both GIMP by GIMP in
+    :func:`mpmx.octree_compiled.folded_pieces`. ValueError when a box lies outside the tree."""
+    from mpmx import octree_compiled
+
+    tree = mesh.tree
+    if not (octree_compiled.AVAILABLE if compiled is None else compiled):
+        nodes, S, G, leaf, w = gimp_basis(tree, mesh.conn, x, l, pieces=True, compiled=False)
+        return reduce_stencils(mesh, nodes, S, G, w, compiled=False), leaf, w
+    x, l, corner_leaf = clipped_boxes(tree, x, l)
+    n, T = x.shape[0], mesh.T
+    leaf, w, count = np.empty((n, 8), dtype=np.int64), np.empty((n, 8)), np.empty(n, dtype=np.int64)
+    col, val = octree_compiled.folded_pieces(
+        np.ascontiguousarray(x), np.ascontiguousarray(l), corner_leaf, tree.origin + tree.anchors * tree.h,
+        tree.sizes().astype(float), np.ascontiguousarray(mesh.conn, dtype=np.int64), float(tree.h),
+        T.indptr.astype(np.int64), T.indices.astype(np.int64), T.data.astype(float),
+        64 * max(int(np.diff(T.indptr).max()), 1), leaf, w, count)
+    return group_stencils(count, col, val), leaf, w
 
 
 # ---------------------------------------------------------------------------------------- system
@@ -301,36 +331,21 @@ class OctreeStepSystem:
 
     # ------------------------------------------------------------------ pattern
     def _build_pattern(self) -> None:
-        f = self.num_blocks
-        keys = [np.arange(f, dtype=np.int64) * (f + 1)]  # the diagonal (Dirichlet rows)
-        for g in self.basis.groups:
-            keys.append((g.stencils[:, :, None] * f + g.stencils[:, None, :]).ravel())
-        if self.corners is not None:
-            c = self.corners.nodes
-            keys.append((c[:, :, None] * f + c[:, None, :]).ravel())
-        if self.ghost is not None:
-            coo = self.ghost.tocoo()
-            keys.append(coo.row.astype(np.int64) * f + coo.col)
-        self.keys = np.unique(np.concatenate(keys))
-        rows = self.keys // f
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=f))]).astype(np.int32)
-        self.indices = (self.keys % f).astype(np.int32)
+        """The block pattern (the node pairs of every stencil and contact corner, the ghost's
+        entries, the diagonal), its AIJ layout and the groups' block offsets; compiled
+        (:func:`mpmx.octree_compiled.block_layout`) unless ``compiled`` is False."""
+        from mpmx import octree_compiled as oc
+
+        fast = oc.AVAILABLE and self._use_compiled is not False
+        cliques = [g.stencils for g in self.basis.groups] + ([self.corners.nodes] if self.corners is not None else [])
+        for name, value in oc.block_layout(self.num_blocks, cliques, self.ghost, fast).items():
+            setattr(self, name, value)
         self.nnzb = self.keys.size
-        per_row = np.diff(self.indptr).astype(np.int64)
-        self.row_stride = 3 * per_row
-        start = self.indptr[:-1].astype(np.int64)
-        self.block_base = 9 * start[rows] + 3 * (np.arange(self.nnzb) - start[rows])  # AIJ offset of (0, 0)
-        self.aij_indptr = np.concatenate([[0], np.cumsum(np.repeat(3 * per_row, 3))]).astype(np.int32)
-        cols = (3 * self.indices.astype(np.int64)[:, None] + np.arange(3)).ravel()
-        length = np.repeat(3 * per_row, 3)
-        idx = (np.arange(9 * self.nnzb) - np.repeat(self.aij_indptr[:-1].astype(np.int64), length)
-               + np.repeat(np.repeat(3 * start, 3), length))
-        self.aij_indices = cols[idx].astype(np.int32)
+        self.row_stride = 3 * np.diff(self.indptr).astype(np.int64)
         # per group: AIJ offset of every stencil block (u, t), flat over (stencil, u, t)
-        self.group_posmap = []
-        for g in self.basis.groups:
-            k = (g.stencils[:, :, None] * f + g.stencils[:, None, :]).ravel()
-            self.group_posmap.append(self.block_base[np.searchsorted(self.keys, k)].astype(np.int32))
+        slots = oc.stencil_slots if fast else oc.slots_numpy
+        self.group_posmap = [slots(self.indptr, self.indices, self.block_base, g.stencils)
+                             for g in self.basis.groups]
         self.table_stride = self.row_stride[self.local_block] if self.local_block.size else np.zeros(0, np.int64)
 
     def slots(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ from mpmx.fem.linear import to_scipy
 from mpmx.materials import Hencky
 from mpmx.octree import Octree, gimp_basis, split_to_leaves
 from mpmx.octree_system import (OctreeMesh, OctreeStepSystem, corners_on_leaves,
-                                ghost_face_entries, leaf_faces, reduce_stencils)
+                                ghost_face_entries, leaf_basis, leaf_faces, reduce_stencils)
 from mpmx.points import fill_block
 
 
@@ -215,3 +215,41 @@ def test_compiled_reduction_matches_numpy_twin(setup):
     for g0, g1 in zip(b0.groups, b1.groups):
         assert np.array_equal(g0.gimps, g1.gimps) and np.array_equal(g0.stencils, g1.stencils)
         assert np.abs(g1.S - g0.S).max() < 1e-15 and np.abs(g1.gradS - g0.gradS).max() < 1e-12
+
+
+def test_compiled_locate_matches_numpy_twin(setup):
+    tree = setup[0]
+    rng = np.random.default_rng(9)
+    top = tree.n << tree.max_level
+    pts = rng.integers(-2, top + 2, size=(5000, 3))  # inside and outside the domain
+    near = np.repeat(rng.integers(0, top, size=(500, 3)), 8, axis=0) + rng.integers(0, 2, (4000, 3))
+    for p in (pts, near, np.zeros((0, 3), dtype=np.int64)):
+        a, b = (tree.locate_lattice(p, compiled=c) for c in (False, True))
+        assert np.array_equal(a, b)
+    found = tree.locate_lattice(pts)
+    assert np.any(found < 0) and len(np.unique(tree.levels[found[found >= 0]])) == 3
+
+
+def test_compiled_pattern_matches_numpy_twin(setup):
+    s0, s1 = (_system(setup, c) for c in (False, True))
+    for name in ("indptr", "indices", "keys", "block_base", "aij_indptr", "aij_indices", "row_stride"):
+        a, b = getattr(s0, name), getattr(s1, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    assert all(np.array_equal(a, b) for a, b in zip(s0.group_posmap, s1.group_posmap))
+    assert s1.ghost is not None and s1.corners is not None  # the ghost's and corners' pairs count
+
+
+def test_compiled_leaf_basis_matches_numpy_twin(setup):
+    """The fused compiled basis and reduction (octree_compiled.folded_pieces) against
+    gimp_basis + reduce_stencils in numpy, on boxes cut by leaf faces and next to hanging nodes."""
+    tree, mesh, st, *_ = setup
+    x = st.x + np.random.default_rng(10).uniform(-0.01, 0.01, st.x.shape)
+    (b0, l0, w0), (b1, l1, w1) = (leaf_basis(mesh, x, st.l, compiled=c) for c in (False, True))
+    assert np.array_equal(l0, l1) and np.abs(w1 - w0).max() < 1e-15
+    assert [(g.s, g.size) for g in b0.groups] == [(g.s, g.size) for g in b1.groups] and len(b0.groups) > 5
+    for g0, g1 in zip(b0.groups, b1.groups):
+        assert np.array_equal(g0.gimps, g1.gimps) and np.array_equal(g0.stencils, g1.stencils)
+        assert np.array_equal(g0.which, g1.which) and g0.table_offset == g1.table_offset
+        assert np.abs(g1.S - g0.S).max() < 1e-15 and np.abs(g1.gradS - g0.gradS).max() < 1e-12
+    with pytest.raises(ValueError):
+        leaf_basis(mesh, x + 10.0, st.l)
