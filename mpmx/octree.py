@@ -108,10 +108,10 @@ class Octree:
             mask[coarse[near]] = True
             tree = tree.refine(mask)
 
-    def locate(self, points: np.ndarray) -> np.ndarray:
+    def locate(self, points: np.ndarray, compiled: bool | None = None) -> np.ndarray:
         """(k,) leaf holding each of ``points`` (k, 3) [m] (-1 outside the domain)."""
         cells = np.floor((np.asarray(points) - self.origin) / self.h).astype(np.int64)
-        return self.locate_lattice(cells)
+        return self.locate_lattice(cells, compiled)
 
     # ------------------------------------------------------------------ point location
     def _cell_keys(self, levels: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -320,16 +320,26 @@ def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: in
         first_gid += int(which.sum())
 
 
-def clipped_boxes(tree: Octree, x: np.ndarray, l: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def clipped_boxes(tree: Octree, x: np.ndarray, l: np.ndarray,
+                  compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The GIMP boxes ``x +/- l`` (N, 3) clipped to the domain (centres, half-widths: the basis
     is spread over what remains, as in mpmx.gimp) and the (N, 8) leaves of their corners
     (pulled in by 1e-9, corner c at offset (c & 1, c >> 1 & 1, c >> 2 & 1)); ValueError when a
-    box lies outside the octree."""
+    box lies outside the octree. ``compiled`` (default: when numba is there): the corners are
+    located by :func:`mpmx.octree_compiled.locate_corners`."""
+    from mpmx import octree_compiled
+
     top = tree.origin + tree.n * tree.base_h
     lo, hi = np.maximum(x - l, tree.origin), np.minimum(x + l, top)
     x, l = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    pts = x[:, None, :] + l[:, None, :] * ((2.0 * CORNERS[None] - 1.0) * (1.0 - 1e-9))
-    leaf = tree.locate(pts.reshape(-1, 3)).reshape(x.shape[0], 8)
+    if octree_compiled.AVAILABLE if compiled is None else compiled:
+        leaf = np.empty((x.shape[0], 8), dtype=np.int64)
+        order, sorted_keys, present = tree._lookup()
+        octree_compiled.locate_corners(x, l, tree.origin, float(tree.h), tree.n, tree.max_level, sorted_keys,
+                                       order, present, tree.anchors, tree.levels, leaf)
+    else:
+        pts = x[:, None, :] + l[:, None, :] * ((2.0 * CORNERS[None] - 1.0) * (1.0 - 1e-9))
+        leaf = tree.locate(pts.reshape(-1, 3), compiled=False).reshape(x.shape[0], 8)
     if np.any(leaf < 0) or np.any(l <= 0.0):
         bad = np.any(leaf < 0, axis=1) | np.any(l <= 0.0, axis=1)
         raise ValueError(f"{int(bad.sum())} GIMP domain(s) lie outside the octree")
@@ -353,7 +363,7 @@ def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pie
     the same arithmetic GIMP by GIMP; this function's numpy code is its twin."""
     n = x.shape[0]
     x0, l0 = x, l
-    x, l, leaf = clipped_boxes(tree, x, l)
+    x, l, leaf = clipped_boxes(tree, x, l, compiled)
     h = tree.h
     from mpmx import octree_compiled
 

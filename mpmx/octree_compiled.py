@@ -205,6 +205,21 @@ def locate_cells(points, n, max_level, sorted_keys, order, present, anchors, lev
 
 
 @_njit
+def locate_corners(x, l, origin, h, n, max_level, sorted_keys, order, present, anchors, levels, out):
+    """:func:`locate_cells` of the 8 corners of each box ``x`` +/- ``l`` (N, 3) pulled in by
+    1e-9 (corner c at offset (c & 1, c >> 1 & 1, c >> 2 & 1)), into ``out`` (N, 8); the
+    arithmetic of :func:`mpmx.octree.clipped_boxes` and :meth:`mpmx.octree.Octree.locate`."""
+    pull = 1.0 - 1e-9
+    cells = np.empty((8 * x.shape[0], 3), dtype=np.int64)
+    for q in range(x.shape[0]):
+        for c in range(8):
+            for d in range(3):
+                f = (2.0 * ((c >> d) & 1) - 1.0) * pull
+                cells[8 * q + c, d] = np.int64(np.floor((x[q, d] + l[q, d] * f - origin[d]) / h))
+    locate_cells(cells, n, max_level, sorted_keys, order, present, anchors, levels, out.reshape(-1))
+
+
+@_njit
 def _incidence(f, cliques, clique_ptr):
     """(f + 1,) CSR pointer and the cliques holding each node (each clique once per entry)."""
     ptr = np.zeros(f + 1, dtype=np.int64)

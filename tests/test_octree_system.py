@@ -11,7 +11,7 @@ from mpmx.contact.penalty import broad_phase
 from mpmx.contact.rigid import RigidBody
 from mpmx.fem.linear import to_scipy
 from mpmx.materials import Hencky
-from mpmx.octree import Octree, gimp_basis, split_to_leaves
+from mpmx.octree import Octree, clipped_boxes, gimp_basis, split_to_leaves
 from mpmx.octree_system import (OctreeMesh, OctreeStepSystem, corners_on_leaves,
                                 ghost_face_entries, leaf_basis, leaf_faces, reduce_stencils)
 from mpmx.points import fill_block
@@ -228,6 +228,11 @@ def test_compiled_locate_matches_numpy_twin(setup):
         assert np.array_equal(a, b)
     found = tree.locate_lattice(pts)
     assert np.any(found < 0) and len(np.unique(tree.levels[found[found >= 0]])) == 3
+    st = setup[2]
+    x = st.x + rng.uniform(-0.01, 0.01, st.x.shape)  # the 8 corners of each GIMP box
+    (x0, l0, c0), (x1, l1, c1) = (clipped_boxes(tree, x, st.l, compiled=c) for c in (False, True))
+    assert np.array_equal(x0, x1) and np.array_equal(l0, l1) and np.array_equal(c0, c1)
+    assert np.any(c1[:, 0] != c1[:, 7])
 
 
 def test_compiled_pattern_matches_numpy_twin(setup):
