@@ -14,11 +14,13 @@ octree with dx refined = h/4, h/8 and h/16 near the sphere and base cells of 2 h
 wider and deeper (closer to the half space). Each case runs in its own
 process (wall time and peak memory of that process). Prints a table.
 
-    .venv/bin/python bench/octree_sphere.py [--fine] [--buffer] [--cost | --cost-only]
+    .venv/bin/python bench/octree_sphere.py [--fine] [--buffer] [--cost | --cost-only] [--rounds N]
 
-``--cost``: the per-GIMP cost of one Newton evaluation (residual and tangent) on the octree
-path against the compiled uniform path, on the same uniform mesh (``adaptivity`` `uniform`
-against `none`) and for a refined octree.
+``--cost``: the per-GIMP cost of a load step on the octree path against the compiled uniform
+path (issue 14's target: at most 1.5x): the step setup and one Newton evaluation (residual and
+tangent) per GIMP, on the same uniform mesh (``adaptivity`` `uniform` against `none`) and on
+refined octrees, and the cost of a step of k = 1, 5 and the run's evaluations per increment.
+Each case runs in its own process, N (default 3) rounds in turn; the table has the medians.
 """
 from __future__ import annotations
 
@@ -124,9 +126,12 @@ def dof_count(name: str, folder: Path) -> int:
     return int(setup.system.num_dofs)
 
 
-def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, repeat: int = 3) -> dict:
-    """Microseconds per GIMP of the first step's setup (warm) and of one evaluation (stress,
-    r and K) at du = 0."""
+def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, repeat: int = 5,
+                  count_iterations: bool = False) -> dict:
+    """Microseconds per GIMP of the first step's setup (warm: the median of ``repeat`` setups)
+    and of one evaluation (stress, r and K at du = 0, the median of ``repeat``); with
+    ``count_iterations``, also the Newton evaluations per increment of the whole run (its
+    residual evaluations: iterations + 1, averaged over the increments)."""
     import mpmx
     from mpi4py import MPI
 
@@ -138,19 +143,75 @@ def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, r
     model = build_model(cfg, MPI.COMM_SELF)
     log = RunLog(MPI.COMM_SELF, quiet=True)
     setup_step(model, 0.25, 0.25, log)  # warm: numba's cache loads, the sphere's BVH
-    t0 = time.perf_counter()
-    setup = setup_step(model, 0.25, 0.25, log)
-    t_setup = time.perf_counter() - t0
+    t_setup = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        setup = setup_step(model, 0.25, 0.25, log)
+        t_setup.append(time.perf_counter() - t0)
     system = setup.system
     du = np.zeros(system.num_dofs)
-    system.evaluate(du)  # warm (JIT, caches)
-    t0 = time.perf_counter()
+    system.evaluate(du)[3].destroy()  # warm (JIT, caches)
+    t_eval = []
     for _ in range(repeat):
+        t0 = time.perf_counter()
         K = system.evaluate(du)[3]
+        t_eval.append(time.perf_counter() - t0)
         K.destroy()
-    t_eval = (time.perf_counter() - t0) / repeat
     n = model.state.size
-    return {"gimps": n, "dofs": system.num_dofs, "setup_us": 1e6 * t_setup / n, "eval_us": 1e6 * t_eval / n}
+    out = {"gimps": n, "dofs": system.num_dofs, "setup_us": 1e6 * float(np.median(t_setup)) / n,
+           "eval_us": 1e6 * float(np.median(t_eval)) / n, "phases": {k: round(1e6 * v / (repeat + 1) / n, 3)
+                                                                  for k, v in model.timer.totals.items()}}
+    if count_iterations:
+        result = mpmx.run(cfg, output_dir=folder / "out", quiet=True)
+        out["evals_per_step"] = float(np.mean([len(r.errors) for r in result.increments]))
+        out["force"] = -float(result.increments[-1].contact_force[2])
+    return out
+
+
+#: the --cost rows: label -> (adaptivity, h, base); the first is the reference (compiled uniform)
+COST_CASES = {"uniform h/2": ("none", H / 2, None),
+              "uniform h/2 as an octree": ("uniform", H / 2, None),
+              "octree h/4 (base 2h)": ("rigid body surface", H / 4, 2 * H),
+              "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H)}
+
+
+def cost_table(folder: Path, rounds: int = 3) -> None:
+    """Prints the per-GIMP cost table: each case in its own process, ``rounds`` times in turn
+    (the machine is shared: the medians over the rounds), the uniform compiled path measured in
+    the same run as the reference of the ratios."""
+    runs = {label: [] for label in COST_CASES}
+    for r in range(rounds):
+        for label, (ad, h, base) in COST_CASES.items():
+            proc = subprocess.run([sys.executable, __file__, "--cost-worker", ad, str(h), str(base), str(folder),
+                                   "1" if r == 0 else "0"], capture_output=True, text=True)
+            if proc.returncode != 0:
+                print(f"{label}: failed\n{proc.stderr[-2000:]}")
+                continue
+            runs[label].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+            print(f"  cost {label} (round {r + 1}): {runs[label][-1]}", file=sys.stderr, flush=True)
+    med = {}
+    for label, rs in runs.items():
+        if rs:
+            med[label] = dict(rs[0], setup_us=float(np.median([c["setup_us"] for c in rs])),
+                              eval_us=float(np.median([c["eval_us"] for c in rs])))
+    ref = med.get("uniform h/2")
+    print(f"\nper-GIMP cost of the first step, medians of {rounds} rounds (setup: refinement, basis, "
+          "reduction, contact search, ghost, pattern; evaluation: stress, r and K at du = 0; a step of "
+          "k evaluations: setup + k evaluations, the linear solves left out; ratio: against the compiled "
+          "uniform path at the same k; k_run: the run's residual evaluations per increment)\n")
+    print("| mesh | path | GIMPs | dofs | setup [µs/GIMP] | evaluation [µs/GIMP] | k_run "
+          "| step k=1 [µs/GIMP] | k=5 | k=k_run |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for label, c in med.items():
+        k_run = c.get("evals_per_step", float("nan"))
+        cells = []
+        for k in (1.0, 5.0, k_run):
+            cost = c["setup_us"] + k * c["eval_us"]
+            ratio = cost / (ref["setup_us"] + k * ref["eval_us"]) if ref else float("nan")
+            cells.append(f"{cost:.2f} ({ratio:.2f}x)")
+        path = "compiled uniform" if COST_CASES[label][0] == "none" else "octree"
+        print(f"| {label} | {path} | {c['gimps']} | {c['dofs']} | {c['setup_us']:.2f} | {c['eval_us']:.2f} | "
+              f"{k_run:.2f} | " + " | ".join(cells) + " |")
 
 
 def main() -> None:
@@ -163,7 +224,7 @@ def main() -> None:
         return
     if args and args[0] == "--cost-worker":
         print(json.dumps(evaluate_cost(args[1], float(args[2]), None if args[3] in ("none", "None") else float(args[3]),
-                                       Path(args[4]))))
+                                       Path(args[4]), count_iterations=len(args) > 5 and args[5] == "1")))
         return
     optional = {"uniform h/4": "--fine", "octree h/8, buffer": "--buffer"}
     names = [n for n in CASES if n not in optional or optional[n] in args]
@@ -196,24 +257,9 @@ def main() -> None:
             print(f"| {name} | {r['force']:.5g} | {vs_ref} | {100 * (r['force'] / hz - 1):+.2f} % | "
                   f"{r['dofs']} | {r['gimps']} | {r['wall']:.1f} | {r['peak_MB']:.0f} |")
         if "--cost" in args:
-            print("\nper-GIMP cost of the first step (setup: basis, contact search, pattern; "
-                  "evaluation: stress, r and K at du = 0)\n")
-            print("| mesh | path | GIMPs | dofs | setup [us/GIMP] | evaluation [us/GIMP] |")
-            print("|---|---|---|---|---|---|")
             folder = Path(tmp) / "cost"
             folder.mkdir()
-            for label, (ad, h, base) in {"uniform h/2": ("none", H / 2, None),
-                                         "uniform h/2 as an octree": ("uniform", H / 2, None),
-                                         "octree h/4 (base 2h)": ("rigid body surface", H / 4, 2 * H)}.items():
-                proc = subprocess.run([sys.executable, __file__, "--cost-worker", ad, str(h), str(base),
-                                       str(folder)], capture_output=True, text=True)
-                if proc.returncode != 0:
-                    print(f"{label}: failed\n{proc.stderr[-2000:]}")
-                    continue
-                c = json.loads(proc.stdout.strip().splitlines()[-1])
-                path = "compiled uniform" if ad == "none" else "octree"
-                print(f"| {label} | {path} | {c['gimps']} | {c['dofs']} | {c['setup_us']:.2f} | "
-                      f"{c['eval_us']:.2f} |")
+            cost_table(folder, rounds=int(args[args.index("--rounds") + 1]) if "--rounds" in args else 3)
 
 
 if __name__ == "__main__":

@@ -119,12 +119,19 @@ class Octree:
         m = self.n[None, :] << levels[:, None]  # cells per axis at each level
         return ((cells[:, 2] * m[:, 1] + cells[:, 1]) * m[:, 0] + cells[:, 0]) * (self.max_level + 1) + levels
 
+    def leaf_keys(self, leaves: np.ndarray | None = None) -> np.ndarray:
+        """(k,) unique int64 key (level and cell) of ``leaves`` (default: every leaf); the same
+        leaf has the same key in every tree over the same base cells."""
+        lv = self.levels if leaves is None else self.levels[leaves]
+        an = self.anchors if leaves is None else self.anchors[leaves]
+        return self._cell_keys(lv, an >> (self.max_level - lv)[:, None])
+
     def _lookup(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The leaves sorted by cell key (order, sorted keys) and the levels present, finest
         first (cached: a tree is not changed in place)."""
         cache = self.__dict__.get("_lookup_cache")
         if cache is None or cache[0] is not self.levels:
-            keys = self._cell_keys(self.levels, self.anchors >> (self.max_level - self.levels)[:, None])
+            keys = self.leaf_keys()
             order = np.argsort(keys)
             cache = (self.levels, order, keys[order], np.ascontiguousarray(np.unique(self.levels)[::-1]))
             self.__dict__["_lookup_cache"] = cache

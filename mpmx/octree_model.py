@@ -101,24 +101,30 @@ def _refine_around_bodies(tree: Octree, bodies: list, buffer: float) -> Octree:
     """Split, down to the finest level, the leaves a body's surface passes through or that lie
     within ``buffer`` [m] of it: the closest surface point to the leaf centre lies in the leaf
     box grown by ``buffer`` (max norm), or the signed distance changes sign between the leaf's
-    corners and centre. Then 2:1 balance."""
+    corners and centre. Then 2:1 balance. A leaf found clear stays clear in the next rounds:
+    only the new (split) leaves are tested again."""
     corners = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], dtype=float)
+    missed = np.zeros(0, dtype=np.int64)  # keys of the leaves tested and not hit: they stay so
     while True:
         coarse = np.flatnonzero(tree.levels < tree.max_level)
+        keys = tree.leaf_keys(coarse)
+        new = ~np.isin(keys, missed)
+        coarse, keys = coarse[new], keys[new]
         if coarse.size == 0 or not bodies:
             return tree.balance()
         size = tree.sizes()[coarse]
         c = tree.centres()[coarse]
         lo = tree.origin + tree.anchors[coarse] * tree.h
         hit = np.zeros(coarse.size, dtype=bool)
+        pts = (lo[:, None, :] + corners[None] * size[:, None, None]).reshape(-1, 3)
         for body in bodies:
-            sd = body.signed_distance(c)
-            near = np.max(np.abs(sd.closest - c), axis=1) <= 0.5 * size * (1.0 + 1e-9) + buffer
-            pts = (lo[:, None, :] + corners[None] * size[:, None, None]).reshape(-1, 3)
-            g = body.signed_distance(pts).gap.reshape(-1, 8)
+            sd = body.signed_distance(np.concatenate([c, pts]))  # one query: centres, then corners
+            near = np.max(np.abs(sd.closest[:coarse.size] - c), axis=1) <= 0.5 * size * (1.0 + 1e-9) + buffer
+            gap, g = sd.gap[:coarse.size], sd.gap[coarse.size:].reshape(-1, 8)
             crossing = (np.min(g, axis=1) < 0.0) & (np.max(g, axis=1) > 0.0) \
-                | (np.sign(sd.gap)[:, None] * g < 0.0).any(axis=1)
+                | (np.sign(gap)[:, None] * g < 0.0).any(axis=1)
             hit |= near | crossing
+        missed = np.concatenate([missed, keys[~hit]])
         if not hit.any():
             return tree.balance()
         mask = np.zeros(tree.num_leaves, dtype=bool)
