@@ -395,3 +395,97 @@ def block_layout(f: int, cliques: list, extra=None, compiled: bool = True) -> di
     return {"indptr": indptr.astype(np.int32), "indices": indices.astype(np.int32), "keys": keys,
             "block_base": block_base, "aij_indptr": aij_indptr.astype(np.int32),
             "aij_indices": aij_indices.astype(np.int32)}
+
+
+@_njit
+def distinct_rows(col, first, gimps, s):
+    """The distinct stencils among the rows ``col[first[g]:first[g] + s]`` of the GIMPs
+    ``gimps`` (m,), by a hash table on the rows' contents: (m,) the distinct row of each, in
+    order of first appearance, and (c,) the first GIMP (index into ``gimps``) of each."""
+    m = gimps.size
+    size = 1
+    while size < 2 * m:
+        size *= 2
+    table = np.full(size, -1, dtype=np.int64)
+    ids = np.empty(m, dtype=np.int64)
+    reps = np.empty(m, dtype=np.int64)
+    c = 0
+    for e in range(m):
+        a = first[gimps[e]]
+        h = np.int64(s)
+        for k in range(s):
+            h = h * np.int64(1000003) ^ col[a + k]
+        slot = h & (size - 1)
+        while True:
+            d = table[slot]
+            if d < 0:
+                table[slot] = c
+                reps[c] = e
+                ids[e] = c
+                c += 1
+                break
+            b = first[gimps[reps[d]]]
+            same = True
+            for k in range(s):
+                if col[b + k] != col[a + k]:
+                    same = False
+                    break
+            if same:
+                ids[e] = d
+                break
+            slot = (slot + 1) & (size - 1)
+    return ids, reps[:c].copy()
+
+
+@_njit
+def gather_group(col, val, first, gimps, which, c, s, order, S, G):
+    """``order`` (m,): the GIMPs of a group by stencil ``which`` (m,) in 0..c-1, stable (a
+    counting sort); ``S`` (m, s), ``G`` (m, s, 3): their packed values ``val`` (S, grad S) in
+    that order."""
+    m = gimps.size
+    start = np.zeros(c + 1, dtype=np.int64)
+    for e in range(m):
+        start[which[e] + 1] += 1
+    for d in range(c):
+        start[d + 1] += start[d]
+    for e in range(m):
+        order[start[which[e]]] = e
+        start[which[e]] += 1
+    for i in range(m):
+        a = first[gimps[order[i]]]
+        for k in range(s):
+            S[i, k] = val[a + k, 0]
+            for v in range(3):
+                G[i, k, v] = val[a + k, 1 + v]
+
+
+def stencil_group(col: np.ndarray, val: np.ndarray, first: np.ndarray, gimps: np.ndarray, s: int):
+    """One stencil size of :func:`mpmx.octree_system.group_stencils`: the GIMPs ``gimps`` (m,)
+    whose packed stencils start at ``first[gimps]`` sorted by stencil, their stencil index
+    (m,), the distinct stencils (c, s) in lexicographic order, S (m, s) and grad S (m, s, 3)."""
+    ids, reps = distinct_rows(col, first, gimps, s)
+    stencils = col[first[gimps[reps]][:, None] + np.arange(s)]
+    lex = np.lexsort(stencils.T[::-1])  # np.unique's (lexicographic) order
+    rank = np.empty_like(lex)
+    rank[lex] = np.arange(lex.size)
+    which = rank[ids]
+    m = gimps.size
+    order, S, G = np.empty(m, dtype=np.int64), np.empty((m, s)), np.empty((m, s, 3))
+    gather_group(col, val, first, gimps, which, lex.size, s, order, S, G)
+    return gimps[order], which[order], stencils[lex], S, G
+
+
+def fold_padded(T, nodes: np.ndarray, S: np.ndarray, G: np.ndarray, piece_w: np.ndarray):
+    """:meth:`mpmx.octree_system.OctreeMesh.reduce` of (S, grad S) (N, 64), (N, 64, 3) through
+    T (scipy CSR) by :func:`fold_rows`: (row, free node, values (., 4)), or None if a GIMP has
+    more than 64 free nodes."""
+    n, width = nodes.shape[0], 64
+    out_n, out_v = np.empty((n, width), dtype=np.int64), np.empty((n, width, 4))
+    count = np.empty(n, dtype=np.int64)
+    bad = fold_rows(np.ascontiguousarray(nodes, dtype=np.int64), np.ascontiguousarray(S),
+                    np.ascontiguousarray(G), np.ascontiguousarray(piece_w), T.indptr.astype(np.int64),
+                    T.indices.astype(np.int64), T.data.astype(float), out_n, out_v, count)
+    if bad >= 0:
+        return None
+    keep = np.arange(width)[None, :] < count[:, None]
+    return np.repeat(np.arange(n, dtype=np.int64), count), out_n[keep], out_v[keep]

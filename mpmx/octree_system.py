@@ -182,27 +182,6 @@ class OctreeBasis:
     num_gimps: int
 
 
-def _fold_compiled(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.ndarray,
-                   piece_w: np.ndarray):
-    """:meth:`OctreeMesh.reduce` of (S, grad S) by :func:`mpmx.octree_compiled.fold_rows`
-    (None if a GIMP has more free nodes than the buffer)."""
-    from mpmx.octree_compiled import fold_rows
-
-    n = nodes.shape[0]
-    width = 64
-    out_n = np.empty((n, width), dtype=np.int64)
-    out_v = np.empty((n, width, 4))
-    count = np.empty(n, dtype=np.int64)
-    T = mesh.T
-    bad = fold_rows(np.ascontiguousarray(nodes, dtype=np.int64), np.ascontiguousarray(S),
-                    np.ascontiguousarray(G), np.ascontiguousarray(piece_w), T.indptr.astype(np.int64),
-                    T.indices.astype(np.int64), T.data.astype(float), out_n, out_v, count)
-    if bad >= 0:
-        return None
-    keep = np.arange(width)[None, :] < count[:, None]
-    return np.repeat(np.arange(n, dtype=np.int64), count), out_n[keep], out_v[keep]
-
-
 _HASH = np.random.default_rng(14).integers(1, 2**62, size=128, dtype=np.int64) | 1
 
 
@@ -231,41 +210,45 @@ def reduce_stencils(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.nd
     and ``G`` (N, k, 3) their weights (:func:`mpmx.octree.gimp_basis`; repeated nodes are
     summed), folded through T and grouped by stencil size and stencil. ``piece_w`` (N, k / 8):
     the pieces' volume fractions, to skip the empty pieces' nodes. ``compiled`` (default: when
-    numba is there): fold with :func:`mpmx.octree_compiled.fold_rows`."""
+    numba is there): fold with :func:`mpmx.octree_compiled.fold_padded`."""
     from mpmx import octree_compiled
 
     n = nodes.shape[0]
     out = None
     if octree_compiled.AVAILABLE if compiled is None else compiled:
         w = np.ones((n, nodes.shape[1] // 8)) if piece_w is None else piece_w
-        out = _fold_compiled(mesh, nodes, S, G, w)
+        out = octree_compiled.fold_padded(mesh.T, nodes, S, G, w)
     if out is None:
         mask = None if piece_w is None else np.repeat(piece_w > 0.0, 8, axis=1)
         out = mesh.reduce(nodes, np.concatenate([S[..., None], G], axis=2), mask)
     row, col, val = out
-    return group_stencils(np.bincount(row, minlength=n), col, val)
+    return group_stencils(np.bincount(row, minlength=n), col, val, compiled)
 
 
-def group_stencils(count: np.ndarray, col: np.ndarray, val: np.ndarray) -> OctreeBasis:
+def group_stencils(count: np.ndarray, col: np.ndarray, val: np.ndarray, compiled: bool | None = None) -> OctreeBasis:
     """The reduced stencils of N GIMPs, ``count`` (N,) free nodes each, packed GIMP after GIMP
     (free nodes ascending) as ``col`` (E,) and ``val`` (E, 4) (S, grad S), grouped by stencil
-    size and stencil."""
-    n = count.size
-    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    size and stencil (``compiled``, default: when numba is there:
+    :func:`mpmx.octree_compiled.stencil_group`; the numpy twin is here)."""
+    from mpmx import octree_compiled as oc
+
+    first = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64)
     groups, offset = [], 0
     for s in np.unique(count):
         gimps = np.flatnonzero(count == s)
-        take = first[gimps][:, None] + np.arange(s)  # (m, s)
-        st_nodes = col[take]
-        stencils, which = _unique_rows(st_nodes)
-        order = np.argsort(which, kind="stable")
-        gimps, which, take = gimps[order], which[order], take[order]
-        v = val[take]
-        groups.append(OctreeGroup(s=int(s), gimps=gimps, which=which.astype(np.int64),
-                                  stencils=stencils.astype(np.int64), S=np.ascontiguousarray(v[..., 0]),
-                                  gradS=np.ascontiguousarray(v[..., 1:]), table_offset=offset))
+        if oc.AVAILABLE if compiled is None else compiled:
+            gimps, which, stencils, S, G = oc.stencil_group(col, val, first, gimps, int(s))
+        else:
+            take = first[gimps][:, None] + np.arange(s)  # (m, s)
+            stencils, which = _unique_rows(col[take])
+            order = np.argsort(which, kind="stable")
+            gimps, which, take = gimps[order], which[order].astype(np.int64), take[order]
+            v = val[take]
+            S, G = np.ascontiguousarray(v[..., 0]), np.ascontiguousarray(v[..., 1:])
+        groups.append(OctreeGroup(s=int(s), gimps=gimps, which=which, stencils=stencils.astype(np.int64),
+                                  S=S, gradS=G, table_offset=offset))
         offset += stencils.size
-    return OctreeBasis(groups=groups, num_gimps=n)
+    return OctreeBasis(groups=groups, num_gimps=count.size)
 
 
 def leaf_basis(mesh: OctreeMesh, x: np.ndarray, l: np.ndarray,
@@ -288,7 +271,7 @@ def leaf_basis(mesh: OctreeMesh, x: np.ndarray, l: np.ndarray,
         tree.sizes().astype(float), np.ascontiguousarray(mesh.conn, dtype=np.int64), float(tree.h),
         T.indptr.astype(np.int64), T.indices.astype(np.int64), T.data.astype(float),
         64 * max(int(np.diff(T.indptr).max()), 1), leaf, w, count)
-    return group_stencils(count, col, val), leaf, w
+    return group_stencils(count, col, val, compiled), leaf, w
 
 
 # ---------------------------------------------------------------------------------------- system
