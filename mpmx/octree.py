@@ -179,12 +179,12 @@ class Octree:
         """(m,) bool: leaves coarser by more than one level than a face or edge neighbour."""
         mask = np.zeros(self.num_leaves, dtype=bool)
         span = self.span()
-        for d in FACE_EDGE_DIRECTIONS:  # the same-size neighbour cell of each leaf in direction d
-            probe = self.anchors + d[None, :] * span[:, None]
-            owner = self.locate_lattice(probe)
-            ok = owner >= 0
-            coarse = owner[ok][self.levels[owner[ok]] < self.levels[ok] - 1]
-            mask[coarse] = True
+        # the same-size neighbour cell of each leaf in each direction d, located at once
+        probe = self.anchors[None] + FACE_EDGE_DIRECTIONS[:, None, :] * span[None, :, None]  # (18, m, 3)
+        owner = self.locate_lattice(probe.reshape(-1, 3))
+        levels = np.tile(self.levels, len(FACE_EDGE_DIRECTIONS))
+        ok = owner >= 0
+        mask[owner[ok][self.levels[owner[ok]] < levels[ok] - 1]] = True
         return mask
 
     def is_balanced(self) -> bool:
@@ -228,24 +228,19 @@ class Octree:
         on the face), so its value there is the mean of the edge's ends (the face's corners)."""
         big = np.flatnonzero(self.levels < self.max_level)
         span = self.span()[big]
-        rows, masters, weights = [], [], []
-        for mid2, ends2 in _EDGE_AND_FACE_POINTS:  # in half-leaf units
-            pts = self.anchors[big] + (mid2[None, :] * span[:, None]) // 2
-            found = self._find_nodes(lattice, pts)
-            hit = found >= 0
-            if not hit.any():
-                continue
-            m = np.empty((int(hit.sum()), 4), dtype=np.int64)
-            w = np.zeros((int(hit.sum()), 4))
-            for e in range(4):
-                end = ends2[min(e, len(ends2) - 1)]
-                q = self.anchors[big[hit]] + (end[None, :] * span[hit, None]) // 2
-                m[:, e] = self._find_nodes(lattice, q)
-                w[:, e] = 1.0 / len(ends2) if e < len(ends2) else 0.0
-            rows.append(found[hit]); masters.append(m); weights.append(w)
-        if not rows:
+        anchors = self.anchors[big]
+        # every edge midpoint / face centre of every big leaf, with its 2 ends / 4 corners
+        mids = np.stack([m for m, _ in _EDGE_AND_FACE_POINTS])  # (18, 3) half-leaf units
+        ends = np.stack([[es[min(i, len(es) - 1)] for i in range(4)] for _, es in _EDGE_AND_FACE_POINTS])  # (18, 4, 3)
+        w = np.array([[1.0 / len(es) if i < len(es) else 0.0 for i in range(4)] for _, es in _EDGE_AND_FACE_POINTS])
+        found = self._find_nodes(lattice, anchors[None] + (mids[:, None, :] * span[None, :, None]) // 2)  # (18, b)
+        which, leaf = np.nonzero(found >= 0)  # point kind, big leaf (kind slowest: the loop's order)
+        if which.size == 0:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4))
-        rows, masters, weights = np.concatenate(rows), np.concatenate(masters), np.concatenate(weights)
+        q = anchors[leaf][:, None, :] + (ends[which] * span[leaf][:, None, None]) // 2  # (c, 4, 3)
+        rows = found[which, leaf]
+        masters = self._find_nodes(lattice, q.reshape(-1, 3)).reshape(-1, 4)
+        weights = w[which]
         first = np.unique(rows, return_index=True)[1]  # a node hanging on two leaves: one rule
         return rows[first], masters[first], weights[first]
 

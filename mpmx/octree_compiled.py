@@ -459,6 +459,29 @@ def gather_group(col, val, first, gimps, which, c, s, order, S, G):
                 G[i, k, v] = val[a + k, 1 + v]
 
 
+_HASH = np.random.default_rng(14).integers(1, 2**62, size=128, dtype=np.int64) | 1
+
+
+def unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(rows, axis=0, return_inverse=True) for (m, s) int64 rows, through a 64-bit
+    hash of each row (checked: a collision falls back to the row sort); the numpy twin of
+    :func:`distinct_rows` (:func:`stencil_group`)."""
+    if rows.shape[1] > _HASH.size:
+        u, inv = np.unique(rows, axis=0, return_inverse=True)
+        return u, inv.ravel()
+    with np.errstate(over="ignore"):
+        key = (rows * _HASH[:rows.shape[1]]).sum(axis=1)  # wraps modulo 2^64
+    ukey, first, inv = np.unique(key, return_index=True, return_inverse=True)
+    uniq = rows[first]
+    if not np.array_equal(uniq[inv], rows):  # a collision
+        u, inv = np.unique(rows, axis=0, return_inverse=True)
+        return u, inv.ravel()
+    order = np.lexsort(uniq.T[::-1])  # the distinct rows in np.unique's (lexicographic) order
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return uniq[order], rank[inv]
+
+
 def stencil_group(col: np.ndarray, val: np.ndarray, first: np.ndarray, gimps: np.ndarray, s: int):
     """One stencil size of :func:`mpmx.octree_system.group_stencils`: the GIMPs ``gimps`` (m,)
     whose packed stencils start at ``first[gimps]`` sorted by stencil, their stencil index

@@ -20,6 +20,7 @@ The hooks into the shared modules are small: :func:`mpmx.model.build_model` call
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -147,6 +148,26 @@ def _refine_partial(tree: Octree, lo: np.ndarray, hi: np.ndarray) -> Octree:
         tree = tree.refine(mask)
 
 
+@contextmanager
+def _serial_kernels():
+    """numba's parallel kernels on the calling thread only, for a few small queries: on a busy
+    machine each parallel launch waits ~5-10 ms for its second thread (the BVH's closest
+    points of a round's leaves take ~0.2 ms in serial)."""
+    from mpmx import compiled
+
+    if not compiled.AVAILABLE:
+        yield
+        return
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(threads)
+
+
 def step_tree(run: OctreeRun, bodies: list) -> Octree:
     """The leaves of an increment: all at ``dx refined`` (uniform), or refined around the bodies
     at their current places."""
@@ -155,7 +176,8 @@ def step_tree(run: OctreeRun, bodies: list) -> Octree:
         for _ in range(tree.max_level):
             tree = tree.refine(np.ones(tree.num_leaves, dtype=bool))
         return tree
-    return _refine_around_bodies(run.base, bodies, run.buffer)
+    with _serial_kernels():
+        return _refine_around_bodies(run.base, bodies, run.buffer)
 
 
 def gimps_on_leaves(tree: Octree, origin, extent, h: float, per_cell: int) -> GimpState:

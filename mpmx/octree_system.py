@@ -92,15 +92,24 @@ class OctreeMesh:
         on = np.flatnonzero(self.lattice[self.free, axis] == end)
         return 3 * on + component
 
-    def reduce(self, nodes: np.ndarray, values: np.ndarray,
-               mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def reduce(self, nodes: np.ndarray, values: np.ndarray, mask: np.ndarray | None = None,
+               compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fold per-row weights on leaf nodes through T: ``nodes`` (n, k) int and ``values``
         (n, k, c) (only the entries of ``mask`` (n, k), default all) give the entries (row
         (e,), free node (e,), summed values (e, c)) of values T, sorted by row then free node,
-        duplicates summed."""
+        duplicates summed (``compiled``, default: when numba is there, without a mask, c <= 4
+        and k = 8: by :func:`mpmx.octree_compiled.fold_padded`)."""
+        from mpmx import octree_compiled
+
         n, k = nodes.shape
         c = values.shape[2]
         T = self.T
+        if (octree_compiled.AVAILABLE if compiled is None else compiled) and mask is None and c <= 4 and k == 8:
+            v = np.zeros((n, k, 4))
+            v[..., :c] = values
+            out = octree_compiled.fold_padded(T, nodes, v[..., 0], v[..., 1:], np.ones((n, 1)))
+            if out is not None:
+                return out[0], out[1], out[2][:, :c]
         rows = np.broadcast_to(np.arange(n, dtype=np.int64)[:, None], (n, k))
         if mask is None:
             flat, rows, values = nodes.ravel(), rows.ravel(), values.reshape(-1, c)
@@ -123,10 +132,11 @@ class OctreeMesh:
         summed = np.stack([np.bincount(inv, weights=val[:, j], minlength=ukey.size) for j in range(c)], 1)
         return ukey // self.num_blocks, ukey % self.num_blocks, summed
 
-    def reduce_padded(self, nodes: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def reduce_padded(self, nodes: np.ndarray, values: np.ndarray,
+                      compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`reduce` as dense (n, w) free nodes and (n, w, c) values, padded (a repeated
         node with zero weight) to the widest row."""
-        row, col, val = self.reduce(nodes, values)
+        row, col, val = self.reduce(nodes, values, compiled=compiled)
         n = nodes.shape[0]
         count = np.bincount(row, minlength=n)
         width = int(count.max()) if n else 1
@@ -182,28 +192,6 @@ class OctreeBasis:
     num_gimps: int
 
 
-_HASH = np.random.default_rng(14).integers(1, 2**62, size=128, dtype=np.int64) | 1
-
-
-def _unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """np.unique(rows, axis=0, return_inverse=True) for (m, s) int64 rows, through a 64-bit
-    hash of each row (checked: a collision falls back to the row sort)."""
-    if rows.shape[1] > _HASH.size:
-        u, inv = np.unique(rows, axis=0, return_inverse=True)
-        return u, inv.ravel()
-    with np.errstate(over="ignore"):
-        key = (rows * _HASH[:rows.shape[1]]).sum(axis=1)  # wraps modulo 2^64
-    ukey, first, inv = np.unique(key, return_index=True, return_inverse=True)
-    uniq = rows[first]
-    if not np.array_equal(uniq[inv], rows):  # a collision
-        u, inv = np.unique(rows, axis=0, return_inverse=True)
-        return u, inv.ravel()
-    order = np.lexsort(uniq.T[::-1])  # the distinct rows in np.unique's (lexicographic) order
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    return uniq[order], rank[inv]
-
-
 def reduce_stencils(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.ndarray,
                     piece_w: np.ndarray | None = None, compiled: bool | None = None) -> OctreeBasis:
     """The reduced GIMP basis: ``nodes`` (N, k) leaf nodes of each GIMP's pieces, ``S`` (N, k)
@@ -240,7 +228,7 @@ def group_stencils(count: np.ndarray, col: np.ndarray, val: np.ndarray, compiled
             gimps, which, stencils, S, G = oc.stencil_group(col, val, first, gimps, int(s))
         else:
             take = first[gimps][:, None] + np.arange(s)  # (m, s)
-            stencils, which = _unique_rows(col[take])
+            stencils, which = oc.unique_rows(col[take])
             order = np.argsort(which, kind="stable")
             gimps, which, take = gimps[order], which[order].astype(np.int64), take[order]
             v = val[take]

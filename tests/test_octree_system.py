@@ -258,3 +258,18 @@ def test_compiled_leaf_basis_matches_numpy_twin(setup):
         assert np.abs(g1.S - g0.S).max() < 1e-15 and np.abs(g1.gradS - g0.gradS).max() < 1e-12
     with pytest.raises(ValueError):
         leaf_basis(mesh, x + 10.0, st.l)
+
+
+def test_compiled_reduce_matches_numpy_twin(setup):
+    """OctreeMesh.reduce of the contact corners' Q1 weights (k = 8) through T, compiled
+    (octree_compiled.fold_padded) against numpy, on leaves with hanging nodes."""
+    tree, mesh, *_ = setup
+    rng = np.random.default_rng(11)
+    leaf = rng.integers(0, tree.num_leaves, 300)
+    values = rng.uniform(size=(300, 8, 2))
+    (r0, c0, v0), (r1, c1, v1) = (mesh.reduce(mesh.conn[leaf], values, compiled=c) for c in (False, True))
+    assert np.array_equal(r0, r1) and np.array_equal(c0, c1) and np.array_equal(v0, v1)
+    hanging = np.setdiff1d(np.arange(len(mesh.lattice)), mesh.free)
+    assert np.isin(mesh.conn[leaf], hanging).any(axis=1).sum() > 30  # rows through hanging nodes
+    (n0, w0), (n1, w1) = (mesh.reduce_padded(mesh.conn[leaf], values, compiled=c) for c in (False, True))
+    assert np.array_equal(n0, n1) and np.array_equal(w0, w1)
