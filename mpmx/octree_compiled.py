@@ -84,8 +84,11 @@ def leaf_pieces(x, l, leaf, leaf_lo, leaf_size, conn, h, nodes, S, G, piece_leaf
 
 @_njit
 def _fold_one(nodes, S, G, piece_w, indptr, indices, data, out_nodes, out_vals):
-    """One GIMP of :func:`fold_rows` (``nodes``, ``S`` (k,), ``G`` (k, 3), ``piece_w`` (k / 8,)
-    into ``out_nodes`` (w,), ``out_vals`` (w, 4)): the number of free nodes, -1 beyond w."""
+    """(S, grad S) T of one GIMP (the numpy twin: :meth:`mpmx.octree_system.OctreeMesh.reduce`):
+    the entries of its live pieces (``piece_w`` (k / 8,) > 0) on leaf ``nodes`` (k,) with values
+    ``S`` (k,) and ``G`` (k, 3) folded through T (CSR ``indptr``, ``indices``, ``data``) onto
+    free nodes, duplicates summed, sorted by free node, into ``out_nodes`` (w,) and
+    ``out_vals`` (w, 4) (S, then grad S): the number of free nodes, -1 beyond w."""
     w = out_nodes.shape[0]
     m = 0
     for e in range(nodes.shape[0]):
@@ -123,25 +126,9 @@ def _fold_one(nodes, S, G, piece_w, indptr, indices, data, out_nodes, out_vals):
 
 
 @_njit
-def fold_rows(nodes, S, G, piece_w, indptr, indices, data, out_nodes, out_vals, count):
-    """(S, grad S) T per GIMP, compiled (the numpy twin: :meth:`mpmx.octree_system.OctreeMesh.reduce`):
-    for each GIMP q, the entries of its live pieces (``piece_w`` (n, k / 8) > 0) on leaf
-    ``nodes`` (n, k) with values ``S`` (n, k) and ``G`` (n, k, 3) are folded through T (CSR
-    ``indptr``, ``indices``, ``data``) onto free nodes, duplicates summed, sorted by free node:
-    ``out_nodes`` (n, w), ``out_vals`` (n, w, 4) (S, then grad S), ``count`` (n,). Returns -1,
-    or the first GIMP with more than w free nodes."""
-    for q in range(nodes.shape[0]):
-        m = _fold_one(nodes[q], S[q], G[q], piece_w[q], indptr, indices, data, out_nodes[q], out_vals[q])
-        if m < 0:
-            return q
-        count[q] = m
-    return -1
-
-
-@_njit
 def folded_pieces(x, l, leaf, leaf_lo, leaf_size, conn, h, indptr, indices, data, width,
                   piece_leaf, piece_w, count):
-    """:func:`leaf_pieces` then :func:`fold_rows`, GIMP by GIMP, without the (n, 64) arrays:
+    """:func:`leaf_pieces` then :func:`_fold_one`, GIMP by GIMP, without the (n, 64) arrays:
     ``piece_leaf``, ``piece_w`` (n, 8) and ``count`` (n,) are written, and the reduced
     stencils are returned packed, GIMP after GIMP: (sum count,) free nodes and (sum count, 4)
     values (S, grad S). ``width``: the most free nodes of one GIMP (64 times the longest row
@@ -156,12 +143,37 @@ def folded_pieces(x, l, leaf, leaf_lo, leaf_size, conn, h, indptr, indices, data
         _gimp_pieces(x[q], l[q], leaf[q], leaf_lo, leaf_size, conn, h, bounds, nodes, S, G,
                      piece_leaf[q], piece_w[q], True)
         m = _fold_one(nodes, S, G, piece_w[q], indptr, indices, data, bn, bv)
-        if pos + m > cols.size:  # grow
-            c2, v2 = np.empty(2 * cols.size + m, dtype=np.int64), np.empty((2 * cols.size + m, 4))
-            c2[:pos], v2[:pos] = cols[:pos], vals[:pos]
-            cols, vals = c2, v2
-        cols[pos:pos + m] = bn[:m]
-        vals[pos:pos + m] = bv[:m]
+        cols, vals = _append(cols, vals, pos, bn, bv, m)
+        pos += m
+        count[q] = m
+    return cols[:pos], vals[:pos]
+
+
+@_njit
+def _append(cols, vals, pos, bn, bv, m):
+    """``cols``, ``vals`` with the m entries of ``bn``, ``bv`` written at ``pos`` (grown,
+    doubled, when full)."""
+    if pos + m > cols.size:
+        c2, v2 = np.empty(2 * cols.size + m, dtype=np.int64), np.empty((2 * cols.size + m, 4))
+        c2[:pos], v2[:pos] = cols[:pos], vals[:pos]
+        cols, vals = c2, v2
+    cols[pos:pos + m] = bn[:m]
+    vals[pos:pos + m] = bv[:m]
+    return cols, vals
+
+
+@_njit
+def fold_packed(nodes, S, G, piece_w, indptr, indices, data, width, count):
+    """:func:`_fold_one` of each row of ``nodes`` (n, k), ``S``, ``G``, ``piece_w``, packed GIMP
+    after GIMP: (sum count,) free nodes and (sum count, 4) values; ``count`` (n,) written.
+    ``width``: the most free nodes of a row (k times the longest row of T is safe)."""
+    n = nodes.shape[0]
+    bn, bv = np.empty(width, dtype=np.int64), np.empty((width, 4))
+    cols, vals = np.empty(max(8 * n, 64), dtype=np.int64), np.empty((max(8 * n, 64), 4))
+    pos = 0
+    for q in range(n):
+        m = _fold_one(nodes[q], S[q], G[q], piece_w[q], indptr, indices, data, bn, bv)
+        cols, vals = _append(cols, vals, pos, bn, bv, m)
         pos += m
         count[q] = m
     return cols[:pos], vals[:pos]
@@ -498,17 +510,14 @@ def stencil_group(col: np.ndarray, val: np.ndarray, first: np.ndarray, gimps: np
     return gimps[order], which[order], stencils[lex], S, G
 
 
-def fold_padded(T, nodes: np.ndarray, S: np.ndarray, G: np.ndarray, piece_w: np.ndarray):
-    """:meth:`mpmx.octree_system.OctreeMesh.reduce` of (S, grad S) (N, 64), (N, 64, 3) through
-    T (scipy CSR) by :func:`fold_rows`: (row, free node, values (., 4)), or None if a GIMP has
-    more than 64 free nodes."""
-    n, width = nodes.shape[0], 64
-    out_n, out_v = np.empty((n, width), dtype=np.int64), np.empty((n, width, 4))
+def fold_entries(T, nodes: np.ndarray, S: np.ndarray, G: np.ndarray, piece_w: np.ndarray):
+    """:meth:`mpmx.octree_system.OctreeMesh.reduce` of (S, grad S) (N, k), (N, k, 3) on leaf
+    ``nodes`` (N, k) through T (scipy CSR) by :func:`fold_packed`, the pieces of ``piece_w``
+    (N, k / 8) <= 0 left out: (row, free node, values (., 4)), sorted by row then free node."""
+    n = nodes.shape[0]
     count = np.empty(n, dtype=np.int64)
-    bad = fold_rows(np.ascontiguousarray(nodes, dtype=np.int64), np.ascontiguousarray(S),
-                    np.ascontiguousarray(G), np.ascontiguousarray(piece_w), T.indptr.astype(np.int64),
-                    T.indices.astype(np.int64), T.data.astype(float), out_n, out_v, count)
-    if bad >= 0:
-        return None
-    keep = np.arange(width)[None, :] < count[:, None]
-    return np.repeat(np.arange(n, dtype=np.int64), count), out_n[keep], out_v[keep]
+    col, val = fold_packed(np.ascontiguousarray(nodes, dtype=np.int64), np.ascontiguousarray(S),
+                           np.ascontiguousarray(G), np.ascontiguousarray(piece_w), T.indptr.astype(np.int64),
+                           T.indices.astype(np.int64), T.data.astype(float),
+                           nodes.shape[1] * max(int(np.diff(T.indptr).max()), 1), count)
+    return np.repeat(np.arange(n, dtype=np.int64), count), col, val

@@ -98,7 +98,7 @@ class OctreeMesh:
         (n, k, c) (only the entries of ``mask`` (n, k), default all) give the entries (row
         (e,), free node (e,), summed values (e, c)) of values T, sorted by row then free node,
         duplicates summed (``compiled``, default: when numba is there, without a mask, c <= 4
-        and k = 8: by :func:`mpmx.octree_compiled.fold_padded`)."""
+        and k = 8: by :func:`mpmx.octree_compiled.fold_entries`)."""
         from mpmx import octree_compiled
 
         n, k = nodes.shape
@@ -107,9 +107,8 @@ class OctreeMesh:
         if (octree_compiled.AVAILABLE if compiled is None else compiled) and mask is None and c <= 4 and k == 8:
             v = np.zeros((n, k, 4))
             v[..., :c] = values
-            out = octree_compiled.fold_padded(T, nodes, v[..., 0], v[..., 1:], np.ones((n, 1)))
-            if out is not None:
-                return out[0], out[1], out[2][:, :c]
+            row, col, val = octree_compiled.fold_entries(T, nodes, v[..., 0], v[..., 1:], np.ones((n, 1)))
+            return row, col, val[:, :c]
         rows = np.broadcast_to(np.arange(n, dtype=np.int64)[:, None], (n, k))
         if mask is None:
             flat, rows, values = nodes.ravel(), rows.ravel(), values.reshape(-1, c)
@@ -198,17 +197,16 @@ def reduce_stencils(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.nd
     and ``G`` (N, k, 3) their weights (:func:`mpmx.octree.gimp_basis`; repeated nodes are
     summed), folded through T and grouped by stencil size and stencil. ``piece_w`` (N, k / 8):
     the pieces' volume fractions, to skip the empty pieces' nodes. ``compiled`` (default: when
-    numba is there): fold with :func:`mpmx.octree_compiled.fold_padded`."""
+    numba is there): fold with :func:`mpmx.octree_compiled.fold_entries`."""
     from mpmx import octree_compiled
 
     n = nodes.shape[0]
-    out = None
     if octree_compiled.AVAILABLE if compiled is None else compiled:
         w = np.ones((n, nodes.shape[1] // 8)) if piece_w is None else piece_w
-        out = octree_compiled.fold_padded(mesh.T, nodes, S, G, w)
-    if out is None:
+        out = octree_compiled.fold_entries(mesh.T, nodes, S, G, w)
+    else:
         mask = None if piece_w is None else np.repeat(piece_w > 0.0, 8, axis=1)
-        out = mesh.reduce(nodes, np.concatenate([S[..., None], G], axis=2), mask)
+        out = mesh.reduce(nodes, np.concatenate([S[..., None], G], axis=2), mask, compiled=False)
     row, col, val = out
     return group_stencils(np.bincount(row, minlength=n), col, val, compiled)
 

@@ -262,7 +262,7 @@ def test_compiled_leaf_basis_matches_numpy_twin(setup):
 
 def test_compiled_reduce_matches_numpy_twin(setup):
     """OctreeMesh.reduce of the contact corners' Q1 weights (k = 8) through T, compiled
-    (octree_compiled.fold_padded) against numpy, on leaves with hanging nodes."""
+    (octree_compiled.fold_entries) against numpy, on leaves with hanging nodes."""
     tree, mesh, *_ = setup
     rng = np.random.default_rng(11)
     leaf = rng.integers(0, tree.num_leaves, 300)
