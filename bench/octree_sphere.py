@@ -101,11 +101,9 @@ def run_case(name: str, folder: Path) -> dict:
     result = mpmx.run(cfg, output_dir=folder / "out", quiet=True)
     wall = time.perf_counter() - t0
     force = -float(result.increments[-1].contact_force[2])
-    dofs = None
-    from mpmx import simulation  # noqa: F401
     return {"force": force, "wall": wall, "gimps": int(result.state.size),
             "peak_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "dofs": dofs, "timings": {k: round(v, 3) for k, v in result.timings.items()}}
+            "dofs": None, "timings": {k: round(v, 3) for k, v in result.timings.items()}}
 
 
 def dof_count(name: str, folder: Path) -> int:
@@ -171,8 +169,8 @@ def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, r
 #: the --cost rows: label -> (adaptivity, h, base); the first is the reference (compiled uniform)
 COST_CASES = {"uniform h/2": ("none", H / 2, None),
               "uniform h/2 as an octree": ("uniform", H / 2, None),
-              "octree h/4 (base 2h)": ("rigid body surface", H / 4, 2 * H),
-              "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H)}
+              "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H),
+              "octree h/16 (base 2h)": ("rigid body surface", H / 16, 2 * H)}
 
 
 def cost_table(folder: Path, rounds: int = 3) -> None:
