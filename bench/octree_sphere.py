@@ -141,11 +141,13 @@ def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, r
     model = build_model(cfg, MPI.COMM_SELF)
     log = RunLog(MPI.COMM_SELF, quiet=True)
     setup_step(model, 0.25, 0.25, log)  # warm: numba's cache loads, the sphere's BVH
+    model.timer.reset()
     t_setup = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         setup = setup_step(model, 0.25, 0.25, log)
         t_setup.append(time.perf_counter() - t0)
+    phases = {k: round(1e6 * v / repeat / model.state.size, 3) for k, v in model.timer.totals.items()}
     system = setup.system
     du = np.zeros(system.num_dofs)
     system.evaluate(du)[3].destroy()  # warm (JIT, caches)
@@ -157,8 +159,7 @@ def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, r
         K.destroy()
     n = model.state.size
     out = {"gimps": n, "dofs": system.num_dofs, "setup_us": 1e6 * float(np.median(t_setup)) / n,
-           "eval_us": 1e6 * float(np.median(t_eval)) / n, "phases": {k: round(1e6 * v / (repeat + 1) / n, 3)
-                                                                  for k, v in model.timer.totals.items()}}
+           "eval_us": 1e6 * float(np.median(t_eval)) / n, "phases": phases}
     if count_iterations:
         result = mpmx.run(cfg, output_dir=folder / "out", quiet=True)
         out["evals_per_step"] = float(np.mean([len(r.errors) for r in result.increments]))
