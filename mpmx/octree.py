@@ -178,11 +178,12 @@ class Octree:
     def unbalanced(self) -> np.ndarray:
         """(m,) bool: leaves coarser by more than one level than a face or edge neighbour."""
         mask = np.zeros(self.num_leaves, dtype=bool)
-        span = self.span()
+        fine = np.flatnonzero(self.levels >= 2)  # only these can have a neighbour 2 levels up
+        span = self.span()[fine]
         # the same-size neighbour cell of each leaf in each direction d, located at once
-        probe = self.anchors[None] + FACE_EDGE_DIRECTIONS[:, None, :] * span[None, :, None]  # (18, m, 3)
+        probe = self.anchors[fine][None] + FACE_EDGE_DIRECTIONS[:, None, :] * span[None, :, None]  # (18, k, 3)
         owner = self.locate_lattice(probe.reshape(-1, 3))
-        levels = np.tile(self.levels, len(FACE_EDGE_DIRECTIONS))
+        levels = np.tile(self.levels[fine], len(FACE_EDGE_DIRECTIONS))
         ok = owner >= 0
         mask[owner[ok][self.levels[owner[ok]] < levels[ok] - 1]] = True
         return mask

@@ -20,19 +20,21 @@ def leaf_faces(tree: Octree) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nda
     is the full face of the first leaf (2:1: a quarter of the other's face, or all of it)."""
     span = tree.span()
     small, big, axes, sides = [], [], [], []
-    for axis in range(3):
-        for side in (-1, 1):
-            d = np.zeros(3, dtype=np.int64)
-            d[axis] = side
-            probe = tree.anchors + np.where(d > 0, d * span[:, None], d)  # a lattice cell across
-            other = tree.locate_lattice(probe)
-            ok = other >= 0
-            lv_o = np.where(ok, tree.levels[np.maximum(other, 0)], -1)
-            # the face belongs to this leaf when the neighbour is coarser, or equal (once: side +1)
-            mine = ok & ((lv_o < tree.levels) | ((lv_o == tree.levels) & (side > 0)))
-            idx = np.flatnonzero(mine)
-            small.append(idx); big.append(other[idx])
-            axes.append(np.full(idx.size, axis)); sides.append(np.full(idx.size, side))
+    dirs = [(axis, side) for axis in range(3) for side in (-1, 1)]
+    probes = []
+    for axis, side in dirs:
+        d = np.zeros(3, dtype=np.int64)
+        d[axis] = side
+        probes.append(tree.anchors + np.where(d > 0, d * span[:, None], d))  # a lattice cell across
+    owners = tree.locate_lattice(np.concatenate(probes)).reshape(len(dirs), -1)  # one search
+    for (axis, side), other in zip(dirs, owners):
+        ok = other >= 0
+        lv_o = np.where(ok, tree.levels[np.maximum(other, 0)], -1)
+        # the face belongs to this leaf when the neighbour is coarser, or equal (once: side +1)
+        mine = ok & ((lv_o < tree.levels) | ((lv_o == tree.levels) & (side > 0)))
+        idx = np.flatnonzero(mine)
+        small.append(idx); big.append(other[idx])
+        axes.append(np.full(idx.size, axis)); sides.append(np.full(idx.size, side))
     return tuple(np.concatenate(a).astype(np.int64) for a in (small, big, axes, sides))
 
 
