@@ -521,3 +521,31 @@ def fold_entries(T, nodes: np.ndarray, S: np.ndarray, G: np.ndarray, piece_w: np
                            T.indices.astype(np.int64), T.data.astype(float),
                            nodes.shape[1] * max(int(np.diff(T.indptr).max()), 1), count)
     return np.repeat(np.arange(n, dtype=np.int64), count), col, val
+
+
+@_njit
+def corner_weights(xi, leaf, conn, indptr, indices, data, width, nodes, N):
+    """The contact corners' Q1 basis folded through T, padded (the numpy twin:
+    :meth:`mpmx.octree_system.OctreeMesh.reduce_padded`): corner q at local coordinates
+    ``xi`` (nc, 3) of leaf ``leaf`` (nc,) (nodes ``conn`` (m, 8)); ``nodes`` (nc, w) and ``N``
+    (nc, w) get its free nodes (ascending) and weights, padded to w with its first free node at
+    weight 0 (nothing is written when ``nodes`` is (nc, 0): a first pass for w). Returns the
+    most free nodes of a corner. ``width``: a bound of that (8 times the longest row of T)."""
+    nc = xi.shape[0]
+    bn, bv = np.empty(width, dtype=np.int64), np.empty((width, 4))
+    S, G, one = np.empty(8), np.zeros((8, 3)), np.ones(1)
+    most = 0
+    for q in range(nc):
+        for a in range(8):
+            f0 = xi[q, 0] if a & 1 else 1.0 - xi[q, 0]
+            f1 = xi[q, 1] if (a >> 1) & 1 else 1.0 - xi[q, 1]
+            f2 = xi[q, 2] if (a >> 2) & 1 else 1.0 - xi[q, 2]
+            S[a] = f0 * f1 * f2
+        m = _fold_one(conn[leaf[q]], S, G, one, indptr, indices, data, bn, bv)
+        most = max(most, m)
+        if nodes.shape[1] == 0:
+            continue
+        for r in range(nodes.shape[1]):
+            nodes[q, r] = bn[r] if r < m else bn[0]
+            N[q, r] = bv[r, 0] if r < m else 0.0
+    return most

@@ -306,7 +306,9 @@ class OctreeStepSystem:
         from mpmx import octree_compiled as oc
 
         fast = oc.AVAILABLE and self._use_compiled is not False
-        cliques = [g.stencils for g in self.basis.groups] + ([self.corners.nodes] if self.corners is not None else [])
+        cliques = [g.stencils for g in self.basis.groups]
+        if self.corners is not None:  # the corners of one leaf share their nodes: one clique each
+            cliques.append(self.corners.nodes[np.unique(self.corners.cell, return_index=True)[1]])
         for name, value in oc.block_layout(self.num_blocks, cliques, self.ghost, fast).items():
             setattr(self, name, value)
         self.nnzb = self.keys.size
@@ -462,10 +464,14 @@ class OctreeStepSystem:
 
 
 # ---------------------------------------------------------------------------------------- contact
-def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None) -> ContactCorners | None:
+def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None,
+                      compiled: bool | None = None) -> ContactCorners | None:
     """The broad phase's corners (found on any grid) with their Q1 basis on the octree: the
     leaf holding each corner (``cell``), its 8 nodes folded through T into free nodes
-    (``nodes`` (nc, w), padded) and weights ``N`` (nc, w)."""
+    (``nodes`` (nc, w), padded) and weights ``N`` (nc, w); ``compiled`` (default: when numba
+    is there): :func:`mpmx.octree_compiled.corner_weights`."""
+    from mpmx import octree_compiled
+
     if corners is None or corners.size == 0:
         return corners
     tree = mesh.tree
@@ -476,7 +482,17 @@ def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None) -> Conta
         raise StepFailure(f"{int(np.sum(leaf < 0))} GIMP corner(s) outside the octree")
     size = tree.sizes()[leaf]
     xi = (corners.X - (tree.origin + tree.anchors[leaf] * tree.h)) / size[:, None]
-    N8 = np.prod(np.where(CORNERS[None] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
-    nodes, N = mesh.reduce_padded(mesh.conn[leaf], N8[:, :, None])
-    corners.cell, corners.nodes, corners.N = leaf, nodes, N[:, :, 0]
+    if octree_compiled.AVAILABLE if compiled is None else compiled:
+        T = mesh.T
+        args = (np.ascontiguousarray(xi), leaf, np.ascontiguousarray(mesh.conn, dtype=np.int64),
+                T.indptr.astype(np.int64), T.indices.astype(np.int64), T.data.astype(float),
+                8 * max(int(np.diff(T.indptr).max()), 1))
+        w = octree_compiled.corner_weights(*args, np.empty((len(leaf), 0), dtype=np.int64), np.empty((len(leaf), 0)))
+        nodes, N = np.empty((len(leaf), w), dtype=np.int64), np.empty((len(leaf), w))
+        octree_compiled.corner_weights(*args, nodes, N)
+    else:
+        N8 = np.prod(np.where(CORNERS[None] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
+        nodes, N = mesh.reduce_padded(mesh.conn[leaf], N8[:, :, None], compiled=False)
+        N = N[:, :, 0]
+    corners.cell, corners.nodes, corners.N = leaf, nodes, N
     return corners

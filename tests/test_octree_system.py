@@ -273,3 +273,22 @@ def test_compiled_reduce_matches_numpy_twin(setup):
     assert np.isin(mesh.conn[leaf], hanging).any(axis=1).sum() > 30  # rows through hanging nodes
     (n0, w0), (n1, w1) = (mesh.reduce_padded(mesh.conn[leaf], values, compiled=c) for c in (False, True))
     assert np.array_equal(n0, n1) and np.array_equal(w0, w1)
+
+
+def test_compiled_corner_weights_match_numpy_twin(setup):
+    """corners_on_leaves: the corners' Q1 basis folded through T and padded, compiled
+    (octree_compiled.corner_weights) against numpy, for the corners of a sphere pressed into
+    the refined corner of the graded tree."""
+    tree, mesh, st, *_ = setup
+    sphere = trimesh.creation.icosphere(3, radius=0.3)
+    sphere.apply_translation([-0.3 + 0.05, 0.3, 0.3])
+    body = RigidBody(sphere, normal_penalty=10.0)
+    out = []
+    for c in (False, True):
+        corners = broad_phase(mesh.grid, st.x, st.l, st.gid, body.corner_stiffness(np.full(st.size, 1e6), st.v0),
+                              [body], [0.05], np.zeros((1, 3)))
+        out.append(corners_on_leaves(mesh, corners, compiled=c))
+    a, b = out
+    assert np.array_equal(a.cell, b.cell) and np.array_equal(a.nodes, b.nodes) and np.array_equal(a.N, b.N)
+    hanging = np.setdiff1d(np.arange(len(mesh.lattice)), mesh.free)
+    assert a.size > 50 and np.isin(mesh.conn[a.cell], hanging).any(axis=1).sum() > 10  # through hanging nodes
