@@ -20,7 +20,9 @@ process (wall time and peak memory of that process). Prints a table.
 path (issue 14's target: at most 1.5x): the step setup and one Newton evaluation (residual and
 tangent) per GIMP, on the same uniform mesh (``adaptivity`` `uniform` against `none`) and on
 refined octrees, and the cost of a step of k = 1, 5 and the run's evaluations per increment.
-Each case runs in its own process, N (default 3) rounds in turn; the table has the medians.
+Each case runs in its own process, N (default 5) rounds in turn; the table has the medians, and
+the ratios are the medians over the rounds of the ratio within a round (the load of a shared
+machine changes from one minute to the next).
 """
 from __future__ import annotations
 
@@ -174,7 +176,7 @@ COST_CASES = {"uniform h/2": ("none", H / 2, None),
               "octree h/16 (base 2h)": ("rigid body surface", H / 16, 2 * H)}
 
 
-def cost_table(folder: Path, rounds: int = 3) -> None:
+def cost_table(folder: Path, rounds: int = 5) -> None:
     """Prints the per-GIMP cost table: each case in its own process, ``rounds`` times in turn
     (the machine is shared: the medians over the rounds), the uniform compiled path measured in
     the same run as the reference of the ratios."""
@@ -193,11 +195,12 @@ def cost_table(folder: Path, rounds: int = 3) -> None:
         if rs:
             med[label] = dict(rs[0], setup_us=float(np.median([c["setup_us"] for c in rs])),
                               eval_us=float(np.median([c["eval_us"] for c in rs])))
-    ref = med.get("uniform h/2")
+    ref_runs = runs.get("uniform h/2", [])
     print(f"\nper-GIMP cost of the first step, medians of {rounds} rounds (setup: refinement, basis, "
           "reduction, contact search, ghost, pattern; evaluation: stress, r and K at du = 0; a step of "
-          "k evaluations: setup + k evaluations, the linear solves left out; ratio: against the compiled "
-          "uniform path at the same k; k_run: the run's residual evaluations per increment)\n")
+          "k evaluations: setup + k evaluations, the linear solves left out; ratio: the median over the "
+          "rounds of the ratio to the compiled uniform path in the same round, at the same k; k_run: "
+          "the run's residual evaluations per increment)\n")
     print("| mesh | path | GIMPs | dofs | setup [µs/GIMP] | evaluation [µs/GIMP] | k_run "
           "| step k=1 [µs/GIMP] | k=5 | k=k_run |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -206,7 +209,8 @@ def cost_table(folder: Path, rounds: int = 3) -> None:
         cells = []
         for k in (1.0, 5.0, k_run):
             cost = c["setup_us"] + k * c["eval_us"]
-            ratio = cost / (ref["setup_us"] + k * ref["eval_us"]) if ref else float("nan")
+            ratio = np.median([(a["setup_us"] + k * a["eval_us"]) / (b["setup_us"] + k * b["eval_us"])
+                               for a, b in zip(runs[label], ref_runs)]) if ref_runs else float("nan")
             cells.append(f"{cost:.2f} ({ratio:.2f}x)")
         path = "compiled uniform" if COST_CASES[label][0] == "none" else "octree"
         print(f"| {label} | {path} | {c['gimps']} | {c['dofs']} | {c['setup_us']:.2f} | {c['eval_us']:.2f} | "
@@ -258,7 +262,7 @@ def main() -> None:
         if "--cost" in args:
             folder = Path(tmp) / "cost"
             folder.mkdir()
-            cost_table(folder, rounds=int(args[args.index("--rounds") + 1]) if "--rounds" in args else 3)
+            cost_table(folder, rounds=int(args[args.index("--rounds") + 1]) if "--rounds" in args else 5)
 
 
 if __name__ == "__main__":
