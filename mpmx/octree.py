@@ -108,10 +108,10 @@ class Octree:
             mask[coarse[near]] = True
             tree = tree.refine(mask)
 
-    def locate(self, points: np.ndarray) -> np.ndarray:
+    def locate(self, points: np.ndarray, compiled: bool | None = None) -> np.ndarray:
         """(k,) leaf holding each of ``points`` (k, 3) [m] (-1 outside the domain)."""
         cells = np.floor((np.asarray(points) - self.origin) / self.h).astype(np.int64)
-        return self.locate_lattice(cells)
+        return self.locate_lattice(cells, compiled)
 
     # ------------------------------------------------------------------ point location
     def _cell_keys(self, levels: np.ndarray, cells: np.ndarray) -> np.ndarray:
@@ -119,24 +119,40 @@ class Octree:
         m = self.n[None, :] << levels[:, None]  # cells per axis at each level
         return ((cells[:, 2] * m[:, 1] + cells[:, 1]) * m[:, 0] + cells[:, 0]) * (self.max_level + 1) + levels
 
+    def leaf_keys(self, leaves: np.ndarray | None = None) -> np.ndarray:
+        """(k,) unique int64 key (level and cell) of ``leaves`` (default: every leaf); the same
+        leaf has the same key in every tree over the same base cells."""
+        lv = self.levels if leaves is None else self.levels[leaves]
+        an = self.anchors if leaves is None else self.anchors[leaves]
+        return self._cell_keys(lv, an >> (self.max_level - lv)[:, None])
+
     def _lookup(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The leaves sorted by cell key (order, sorted keys) and the levels present, finest
         first (cached: a tree is not changed in place)."""
         cache = self.__dict__.get("_lookup_cache")
         if cache is None or cache[0] is not self.levels:
-            keys = self._cell_keys(self.levels, self.anchors >> (self.max_level - self.levels)[:, None])
+            keys = self.leaf_keys()
             order = np.argsort(keys)
-            cache = (self.levels, order, keys[order], np.unique(self.levels)[::-1])
+            cache = (self.levels, order, keys[order], np.ascontiguousarray(np.unique(self.levels)[::-1]))
             self.__dict__["_lookup_cache"] = cache
         return cache[1:]
 
-    def locate_lattice(self, points: np.ndarray) -> np.ndarray:
+    def locate_lattice(self, points: np.ndarray, compiled: bool | None = None) -> np.ndarray:
         """(k,) index of the leaf holding each lattice cell ``points`` (k, 3) int64 (the lattice
-        cell whose lowest corner is the point), -1 outside the domain."""
+        cell whose lowest corner is the point), -1 outside the domain. ``compiled`` (default:
+        when numba is there): :func:`mpmx.octree_compiled.locate_cells`, point by point; this
+        method's numpy code is its twin."""
+        from mpmx import octree_compiled
+
         points = np.asarray(points, dtype=np.int64)
+        order, sorted_keys, present = self._lookup()
+        if octree_compiled.AVAILABLE if compiled is None else compiled:
+            out = np.empty(len(points), dtype=np.int64)
+            octree_compiled.locate_cells(np.ascontiguousarray(points.reshape(-1, 3)), self.n, self.max_level,
+                                         sorted_keys, order, present, self.anchors, self.levels, out)
+            return out
         out = np.full(len(points), -1, dtype=np.int64)
         inside = np.all((points >= 0) & (points < (self.n << self.max_level)), axis=1)
-        order, sorted_keys, present = self._lookup()
         for level in present:
             todo = np.flatnonzero(inside & (out < 0))
             if todo.size == 0:
@@ -162,13 +178,14 @@ class Octree:
     def unbalanced(self) -> np.ndarray:
         """(m,) bool: leaves coarser by more than one level than a face or edge neighbour."""
         mask = np.zeros(self.num_leaves, dtype=bool)
-        span = self.span()
-        for d in FACE_EDGE_DIRECTIONS:  # the same-size neighbour cell of each leaf in direction d
-            probe = self.anchors + d[None, :] * span[:, None]
-            owner = self.locate_lattice(probe)
-            ok = owner >= 0
-            coarse = owner[ok][self.levels[owner[ok]] < self.levels[ok] - 1]
-            mask[coarse] = True
+        fine = np.flatnonzero(self.levels >= 2)  # only these can have a neighbour 2 levels up
+        span = self.span()[fine]
+        # the same-size neighbour cell of each leaf in each direction d, located at once
+        probe = self.anchors[fine][None] + FACE_EDGE_DIRECTIONS[:, None, :] * span[None, :, None]  # (18, k, 3)
+        owner = self.locate_lattice(probe.reshape(-1, 3))
+        levels = np.tile(self.levels[fine], len(FACE_EDGE_DIRECTIONS))
+        ok = owner >= 0
+        mask[owner[ok][self.levels[owner[ok]] < levels[ok] - 1]] = True
         return mask
 
     def is_balanced(self) -> bool:
@@ -212,24 +229,19 @@ class Octree:
         on the face), so its value there is the mean of the edge's ends (the face's corners)."""
         big = np.flatnonzero(self.levels < self.max_level)
         span = self.span()[big]
-        rows, masters, weights = [], [], []
-        for mid2, ends2 in _EDGE_AND_FACE_POINTS:  # in half-leaf units
-            pts = self.anchors[big] + (mid2[None, :] * span[:, None]) // 2
-            found = self._find_nodes(lattice, pts)
-            hit = found >= 0
-            if not hit.any():
-                continue
-            m = np.empty((int(hit.sum()), 4), dtype=np.int64)
-            w = np.zeros((int(hit.sum()), 4))
-            for e in range(4):
-                end = ends2[min(e, len(ends2) - 1)]
-                q = self.anchors[big[hit]] + (end[None, :] * span[hit, None]) // 2
-                m[:, e] = self._find_nodes(lattice, q)
-                w[:, e] = 1.0 / len(ends2) if e < len(ends2) else 0.0
-            rows.append(found[hit]); masters.append(m); weights.append(w)
-        if not rows:
+        anchors = self.anchors[big]
+        # every edge midpoint / face centre of every big leaf, with its 2 ends / 4 corners
+        mids = np.stack([m for m, _ in _EDGE_AND_FACE_POINTS])  # (18, 3) half-leaf units
+        ends = np.stack([[es[min(i, len(es) - 1)] for i in range(4)] for _, es in _EDGE_AND_FACE_POINTS])  # (18, 4, 3)
+        w = np.array([[1.0 / len(es) if i < len(es) else 0.0 for i in range(4)] for _, es in _EDGE_AND_FACE_POINTS])
+        found = self._find_nodes(lattice, anchors[None] + (mids[:, None, :] * span[None, :, None]) // 2)  # (18, b)
+        which, leaf = np.nonzero(found >= 0)  # point kind, big leaf (kind slowest: the loop's order)
+        if which.size == 0:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 4), dtype=np.int64), np.zeros((0, 4))
-        rows, masters, weights = np.concatenate(rows), np.concatenate(masters), np.concatenate(weights)
+        q = anchors[leaf][:, None, :] + (ends[which] * span[leaf][:, None, None]) // 2  # (c, 4, 3)
+        rows = found[which, leaf]
+        masters = self._find_nodes(lattice, q.reshape(-1, 3)).reshape(-1, 4)
+        weights = w[which]
         first = np.unique(rows, return_index=True)[1]  # a node hanging on two leaves: one rule
         return rows[first], masters[first], weights[first]
 
@@ -326,6 +338,32 @@ def _new_gids(parents: np.ndarray, first_gid: int, comm=None) -> np.ndarray:
     return first_gid + np.searchsorted(np.sort(every), parents).astype(np.int64)
 
 
+def clipped_boxes(tree: Octree, x: np.ndarray, l: np.ndarray,
+                  compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The GIMP boxes ``x +/- l`` (N, 3) clipped to the domain (centres, half-widths: the basis
+    is spread over what remains, as in mpmx.gimp) and the (N, 8) leaves of their corners
+    (pulled in by 1e-9, corner c at offset (c & 1, c >> 1 & 1, c >> 2 & 1)); ValueError when a
+    box lies outside the octree. ``compiled`` (default: when numba is there): the corners are
+    located by :func:`mpmx.octree_compiled.locate_corners`."""
+    from mpmx import octree_compiled
+
+    top = tree.origin + tree.n * tree.base_h
+    lo, hi = np.maximum(x - l, tree.origin), np.minimum(x + l, top)
+    x, l = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    if octree_compiled.AVAILABLE if compiled is None else compiled:
+        leaf = np.empty((x.shape[0], 8), dtype=np.int64)
+        order, sorted_keys, present = tree._lookup()
+        octree_compiled.locate_corners(x, l, tree.origin, float(tree.h), tree.n, tree.max_level, sorted_keys,
+                                       order, present, tree.anchors, tree.levels, leaf)
+    else:
+        pts = x[:, None, :] + l[:, None, :] * ((2.0 * CORNERS[None] - 1.0) * (1.0 - 1e-9))
+        leaf = tree.locate(pts.reshape(-1, 3), compiled=False).reshape(x.shape[0], 8)
+    if np.any(leaf < 0) or np.any(l <= 0.0):
+        bad = np.any(leaf < 0, axis=1) | np.any(l <= 0.0, axis=1)
+        raise ValueError(f"{int(bad.sum())} GIMP domain(s) lie outside the octree")
+    return x, l, leaf
+
+
 def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pieces: bool = False,
                compiled: bool | None = None):
     """The GIMP basis on the leaves: for each GIMP box ``x +/- l`` (N, 3), the leaf nodes it
@@ -342,16 +380,9 @@ def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pie
     ``compiled`` (default: when numba is there): :func:`mpmx.octree_compiled.leaf_pieces`,
     the same arithmetic GIMP by GIMP; this function's numpy code is its twin."""
     n = x.shape[0]
-    top = tree.origin + tree.n * tree.base_h
-    lo, hi = np.maximum(x - l, tree.origin), np.minimum(x + l, top)  # clipped to the domain,
-    x, l = 0.5 * (lo + hi), 0.5 * (hi - lo)  # the basis spread over what remains (as mpmx.gimp)
+    x0, l0 = x, l
+    x, l, leaf = clipped_boxes(tree, x, l, compiled)
     h = tree.h
-    # the cut plane per axis: a face of a leaf at one of the 8 box corners, inside the box
-    pts = x[:, None, :] + l[:, None, :] * ((2.0 * CORNERS[None] - 1.0) * (1.0 - 1e-9))
-    leaf = tree.locate(pts.reshape(-1, 3)).reshape(n, 8)
-    if np.any(leaf < 0) or np.any(l <= 0.0):
-        bad = np.any(leaf < 0, axis=1) | np.any(l <= 0.0, axis=1)
-        raise ValueError(f"{int(bad.sum())} GIMP domain(s) lie outside the octree")
     from mpmx import octree_compiled
 
     if octree_compiled.AVAILABLE if compiled is None else compiled:
@@ -362,6 +393,8 @@ def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pie
                                     np.ascontiguousarray(conn, dtype=np.int64), float(h),
                                     nodes, S, G, piece_leaf, piece_w)
         return (nodes, S, G, piece_leaf, piece_w) if pieces else (nodes, S, G)
+    lo = np.maximum(x0 - l0, tree.origin)  # the clipped box
+    hi = np.minimum(x0 + l0, tree.origin + tree.n * tree.base_h)
     leaf_lo = tree.origin + tree.anchors[leaf] * h  # (n, 8, 3)
     leaf_hi = leaf_lo + tree.sizes()[leaf][..., None]
     cut = np.full((n, 3), np.nan)

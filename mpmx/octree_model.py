@@ -25,16 +25,16 @@ small: :func:`mpmx.model.build_model` calls
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from mpmx.errors import StepFailure, collective
 from mpmx.grid import StructuredGrid
-from mpmx.octree import CORNERS, Octree, gimp_basis, split_to_leaves
+from mpmx.octree import CORNERS, Octree, split_to_leaves
 from mpmx.octree_parallel import GimpSlabs, localise, owned, summed
-from mpmx.octree_system import (OctreeMesh, OctreeStepSystem, corners_on_leaves,
-                                ghost_face_entries, reduce_stencils)
+from mpmx.octree_system import OctreeMesh, OctreeStepSystem, corners_on_leaves, ghost_face_entries, leaf_basis
 from mpmx.points import GimpState, take
 
 #: most levels below the base cells
@@ -118,24 +118,30 @@ def _refine_around_bodies(tree: Octree, bodies: list, buffer: float) -> Octree:
     """Split, down to the finest level, the leaves a body's surface passes through or that lie
     within ``buffer`` [m] of it: the closest surface point to the leaf centre lies in the leaf
     box grown by ``buffer`` (max norm), or the signed distance changes sign between the leaf's
-    corners and centre. Then 2:1 balance."""
+    corners and centre. Then 2:1 balance. A leaf found clear stays clear in the next rounds:
+    only the new (split) leaves are tested again."""
     corners = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], dtype=float)
+    missed = np.zeros(0, dtype=np.int64)  # keys of the leaves tested and not hit: they stay so
     while True:
         coarse = np.flatnonzero(tree.levels < tree.max_level)
+        keys = tree.leaf_keys(coarse)
+        new = ~np.isin(keys, missed)
+        coarse, keys = coarse[new], keys[new]
         if coarse.size == 0 or not bodies:
             return tree.balance()
         size = tree.sizes()[coarse]
         c = tree.centres()[coarse]
         lo = tree.origin + tree.anchors[coarse] * tree.h
         hit = np.zeros(coarse.size, dtype=bool)
+        pts = (lo[:, None, :] + corners[None] * size[:, None, None]).reshape(-1, 3)
         for body in bodies:
-            sd = body.signed_distance(c)
-            near = np.max(np.abs(sd.closest - c), axis=1) <= 0.5 * size * (1.0 + 1e-9) + buffer
-            pts = (lo[:, None, :] + corners[None] * size[:, None, None]).reshape(-1, 3)
-            g = body.signed_distance(pts).gap.reshape(-1, 8)
+            sd = body.signed_distance(np.concatenate([c, pts]))  # one query: centres, then corners
+            near = np.max(np.abs(sd.closest[:coarse.size] - c), axis=1) <= 0.5 * size * (1.0 + 1e-9) + buffer
+            gap, g = sd.gap[:coarse.size], sd.gap[coarse.size:].reshape(-1, 8)
             crossing = (np.min(g, axis=1) < 0.0) & (np.max(g, axis=1) > 0.0) \
-                | (np.sign(sd.gap)[:, None] * g < 0.0).any(axis=1)
+                | (np.sign(gap)[:, None] * g < 0.0).any(axis=1)
             hit |= near | crossing
+        missed = np.concatenate([missed, keys[~hit]])
         if not hit.any():
             return tree.balance()
         mask = np.zeros(tree.num_leaves, dtype=bool)
@@ -158,6 +164,26 @@ def _refine_partial(tree: Octree, lo: np.ndarray, hi: np.ndarray) -> Octree:
         tree = tree.refine(mask)
 
 
+@contextmanager
+def _serial_kernels():
+    """numba's parallel kernels on the calling thread only, for a few small queries: on a busy
+    machine each parallel launch waits ~5-10 ms for its second thread (the BVH's closest
+    points of a round's leaves take ~0.2 ms in serial)."""
+    from mpmx import compiled
+
+    if not compiled.AVAILABLE:
+        yield
+        return
+    import numba
+
+    threads = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(threads)
+
+
 def step_tree(run: OctreeRun, bodies: list, stage: int = 0) -> Octree:
     """The leaves of an increment of ``stage`` (its ``adaptivity``, :meth:`OctreeRun.refinement`):
     all at ``dx refined`` (uniform), refined around the bodies at their current places (rigid
@@ -170,7 +196,8 @@ def step_tree(run: OctreeRun, bodies: list, stage: int = 0) -> Octree:
         for _ in range(tree.max_level):
             tree = tree.refine(np.ones(tree.num_leaves, dtype=bool))
         return tree
-    return _refine_around_bodies(run.base, bodies, buffer)
+    with _serial_kernels():
+        return _refine_around_bodies(run.base, bodies, buffer)
 
 
 def stage_refinements(config: dict) -> list[tuple[str, float]]:
@@ -311,8 +338,8 @@ class LeafLocation:
 
 
 def _leaf_pieces(model, mesh: OctreeMesh):
-    """:func:`mpmx.octree.gimp_basis` (with pieces) of this rank's GIMPs; StepFailure when a
-    GIMP domain has left the mesh."""
+    """:func:`mpmx.octree_system.leaf_basis` of this rank's GIMPs (the reduced basis, the leaf
+    and weight of each piece); StepFailure when a GIMP domain has left the mesh."""
     st, tree = model.state, mesh.tree
     top = tree.origin + tree.n * tree.base_h
     gone = np.any((st.x - 0.75 * st.l < tree.origin) | (st.x + 0.75 * st.l > top), axis=1)
@@ -320,7 +347,7 @@ def _leaf_pieces(model, mesh: OctreeMesh):
         raise StepFailure(f"{int(gone.sum())} GIMP domain(s) left the background mesh "
                           f"(first id {int(st.gid[gone][0])})")
     try:
-        return gimp_basis(tree, mesh.conn, st.x, st.l, pieces=True)
+        return leaf_basis(mesh, st.x, st.l)
     except ValueError as exc:
         raise StepFailure(str(exc)) from None
 
@@ -331,7 +358,7 @@ def locate_on_leaves(model, mesh: OctreeMesh | None = None) -> LeafLocation:
     (collective)."""
     mesh = mesh or model.octree.mesh
     st, tree, comm = model.state, mesh.tree, mesh.comm
-    nodes, S, G, leaf, w = collective(comm, _leaf_pieces, model, mesh)
+    basis, leaf, w = collective(comm, _leaf_pieces, model, mesh)
     has = w > 0.0
     fill = summed(comm, np.bincount(leaf[has], weights=(w * st.v[:, None])[has], minlength=tree.num_leaves))
     fill /= tree.sizes() ** 3
@@ -340,7 +367,7 @@ def locate_on_leaves(model, mesh: OctreeMesh | None = None) -> LeafLocation:
     per_leaf = summed(comm, np.bincount(pairs // n, minlength=tree.num_leaves))
     shared = np.bincount(pairs % n, weights=per_leaf[pairs // n] > 1, minlength=st.size)[:st.size] > 0
     active = fill > 0.0
-    return LeafLocation(basis=reduce_stencils(mesh, nodes, S, G, w), active=active,
+    return LeafLocation(basis=basis, active=active,
                         cut=active & (fill < model.ghost_fill), fill=fill,
                         n_isolated=int(summed(comm, int((~shared).sum()))))
 

@@ -33,7 +33,7 @@ from mpmx.assembly import TrialState, material_update
 from mpmx.contact.penalty import ContactCorners, narrow_phase
 from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid
-from mpmx.octree import CORNERS, Octree
+from mpmx.octree import CORNERS, Octree, clipped_boxes, gimp_basis
 from mpmx.octree_ghost import ghost_face_entries, leaf_faces  # noqa: F401 (re-exported)
 from mpmx.octree_parallel import block_range, free_numbering
 from mpmx.points import GimpState
@@ -96,15 +96,23 @@ class OctreeMesh:
         on = np.flatnonzero(self.lattice[self.free, axis] == end)
         return 3 * on + component
 
-    def reduce(self, nodes: np.ndarray, values: np.ndarray,
-               mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def reduce(self, nodes: np.ndarray, values: np.ndarray, mask: np.ndarray | None = None,
+               compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Fold per-row weights on leaf nodes through T: ``nodes`` (n, k) int and ``values``
         (n, k, c) (only the entries of ``mask`` (n, k), default all) give the entries (row
         (e,), free node (e,), summed values (e, c)) of values T, sorted by row then free node,
-        duplicates summed."""
+        duplicates summed (``compiled``, default: when numba is there, without a mask, c <= 4
+        and k = 8: by :func:`mpmx.octree_compiled.fold_entries`)."""
+        from mpmx import octree_compiled
+
         n, k = nodes.shape
         c = values.shape[2]
         T = self.T
+        if (octree_compiled.AVAILABLE if compiled is None else compiled) and mask is None and c <= 4 and k == 8:
+            v = np.zeros((n, k, 4))
+            v[..., :c] = values
+            row, col, val = octree_compiled.fold_entries(T, nodes, v[..., 0], v[..., 1:], np.ones((n, 1)))
+            return row, col, val[:, :c]
         rows = np.broadcast_to(np.arange(n, dtype=np.int64)[:, None], (n, k))
         if mask is None:
             flat, rows, values = nodes.ravel(), rows.ravel(), values.reshape(-1, c)
@@ -127,10 +135,11 @@ class OctreeMesh:
         summed = np.stack([np.bincount(inv, weights=val[:, j], minlength=ukey.size) for j in range(c)], 1)
         return ukey // self.num_blocks, ukey % self.num_blocks, summed
 
-    def reduce_padded(self, nodes: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def reduce_padded(self, nodes: np.ndarray, values: np.ndarray,
+                      compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`reduce` as dense (n, w) free nodes and (n, w, c) values, padded (a repeated
         node with zero weight) to the widest row."""
-        row, col, val = self.reduce(nodes, values)
+        row, col, val = self.reduce(nodes, values, compiled=compiled)
         n = nodes.shape[0]
         count = np.bincount(row, minlength=n)
         width = int(count.max()) if n else 1
@@ -186,83 +195,73 @@ class OctreeBasis:
     num_gimps: int
 
 
-def _fold_compiled(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.ndarray,
-                   piece_w: np.ndarray):
-    """:meth:`OctreeMesh.reduce` of (S, grad S) by :func:`mpmx.octree_compiled.fold_rows`
-    (None if a GIMP has more free nodes than the buffer)."""
-    from mpmx.octree_compiled import fold_rows
-
-    n = nodes.shape[0]
-    width = 64
-    out_n = np.empty((n, width), dtype=np.int64)
-    out_v = np.empty((n, width, 4))
-    count = np.empty(n, dtype=np.int64)
-    T = mesh.T
-    bad = fold_rows(np.ascontiguousarray(nodes, dtype=np.int64), np.ascontiguousarray(S),
-                    np.ascontiguousarray(G), np.ascontiguousarray(piece_w), T.indptr.astype(np.int64),
-                    T.indices.astype(np.int64), T.data.astype(float), out_n, out_v, count)
-    if bad >= 0:
-        return None
-    keep = np.arange(width)[None, :] < count[:, None]
-    return np.repeat(np.arange(n, dtype=np.int64), count), out_n[keep], out_v[keep]
-
-
-_HASH = np.random.default_rng(14).integers(1, 2**62, size=128, dtype=np.int64) | 1
-
-
-def _unique_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """np.unique(rows, axis=0, return_inverse=True) for (m, s) int64 rows, through a 64-bit
-    hash of each row (checked: a collision falls back to the row sort)."""
-    if rows.shape[1] > _HASH.size:
-        u, inv = np.unique(rows, axis=0, return_inverse=True)
-        return u, inv.ravel()
-    with np.errstate(over="ignore"):
-        key = (rows * _HASH[:rows.shape[1]]).sum(axis=1)  # wraps modulo 2^64
-    ukey, first, inv = np.unique(key, return_index=True, return_inverse=True)
-    uniq = rows[first]
-    if not np.array_equal(uniq[inv], rows):  # a collision
-        u, inv = np.unique(rows, axis=0, return_inverse=True)
-        return u, inv.ravel()
-    order = np.lexsort(uniq.T[::-1])  # the distinct rows in np.unique's (lexicographic) order
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    return uniq[order], rank[inv]
-
-
 def reduce_stencils(mesh: OctreeMesh, nodes: np.ndarray, S: np.ndarray, G: np.ndarray,
                     piece_w: np.ndarray | None = None, compiled: bool | None = None) -> OctreeBasis:
     """The reduced GIMP basis: ``nodes`` (N, k) leaf nodes of each GIMP's pieces, ``S`` (N, k)
     and ``G`` (N, k, 3) their weights (:func:`mpmx.octree.gimp_basis`; repeated nodes are
     summed), folded through T and grouped by stencil size and stencil. ``piece_w`` (N, k / 8):
     the pieces' volume fractions, to skip the empty pieces' nodes. ``compiled`` (default: when
-    numba is there): fold with :func:`mpmx.octree_compiled.fold_rows`."""
+    numba is there): fold with :func:`mpmx.octree_compiled.fold_entries`."""
     from mpmx import octree_compiled
 
     n = nodes.shape[0]
-    out = None
     if octree_compiled.AVAILABLE if compiled is None else compiled:
         w = np.ones((n, nodes.shape[1] // 8)) if piece_w is None else piece_w
-        out = _fold_compiled(mesh, nodes, S, G, w)
-    if out is None:
+        out = octree_compiled.fold_entries(mesh.T, nodes, S, G, w)
+    else:
         mask = None if piece_w is None else np.repeat(piece_w > 0.0, 8, axis=1)
-        out = mesh.reduce(nodes, np.concatenate([S[..., None], G], axis=2), mask)
+        out = mesh.reduce(nodes, np.concatenate([S[..., None], G], axis=2), mask, compiled=False)
     row, col, val = out
-    count = np.bincount(row, minlength=n)
-    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    return group_stencils(np.bincount(row, minlength=n), col, val, compiled)
+
+
+def group_stencils(count: np.ndarray, col: np.ndarray, val: np.ndarray, compiled: bool | None = None) -> OctreeBasis:
+    """The reduced stencils of N GIMPs, ``count`` (N,) free nodes each, packed GIMP after GIMP
+    (free nodes ascending) as ``col`` (E,) and ``val`` (E, 4) (S, grad S), grouped by stencil
+    size and stencil (``compiled``, default: when numba is there:
+    :func:`mpmx.octree_compiled.stencil_group`; the numpy twin is here)."""
+    from mpmx import octree_compiled as oc
+
+    first = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64)
     groups, offset = [], 0
     for s in np.unique(count):
         gimps = np.flatnonzero(count == s)
-        take = first[gimps][:, None] + np.arange(s)  # (m, s)
-        st_nodes = col[take]
-        stencils, which = _unique_rows(st_nodes)
-        order = np.argsort(which, kind="stable")
-        gimps, which, take = gimps[order], which[order], take[order]
-        v = val[take]
-        groups.append(OctreeGroup(s=int(s), gimps=gimps, which=which.astype(np.int64),
-                                  stencils=stencils.astype(np.int64), S=np.ascontiguousarray(v[..., 0]),
-                                  gradS=np.ascontiguousarray(v[..., 1:]), table_offset=offset))
+        if oc.AVAILABLE if compiled is None else compiled:
+            gimps, which, stencils, S, G = oc.stencil_group(col, val, first, gimps, int(s))
+        else:
+            take = first[gimps][:, None] + np.arange(s)  # (m, s)
+            stencils, which = oc.unique_rows(col[take])
+            order = np.argsort(which, kind="stable")
+            gimps, which, take = gimps[order], which[order].astype(np.int64), take[order]
+            v = val[take]
+            S, G = np.ascontiguousarray(v[..., 0]), np.ascontiguousarray(v[..., 1:])
+        groups.append(OctreeGroup(s=int(s), gimps=gimps, which=which, stencils=stencils.astype(np.int64),
+                                  S=S, gradS=G, table_offset=offset))
         offset += stencils.size
-    return OctreeBasis(groups=groups, num_gimps=n)
+    return OctreeBasis(groups=groups, num_gimps=count.size)
+
+
+def leaf_basis(mesh: OctreeMesh, x: np.ndarray, l: np.ndarray,
+               compiled: bool | None = None) -> tuple[OctreeBasis, np.ndarray, np.ndarray]:
+    """The reduced GIMP basis of the boxes ``x +/- l`` (N, 3) with the (N, 8) leaf and volume
+    fraction of each piece: :func:`mpmx.octree.gimp_basis` then :func:`reduce_stencils`, or
+    (``compiled``, default: when numba is there) both GIMP by GIMP in
+    :func:`mpmx.octree_compiled.folded_pieces`. ValueError when a box lies outside the tree."""
+    from mpmx import octree_compiled
+
+    tree = mesh.tree
+    if not (octree_compiled.AVAILABLE if compiled is None else compiled):
+        nodes, S, G, leaf, w = gimp_basis(tree, mesh.conn, x, l, pieces=True, compiled=False)
+        return reduce_stencils(mesh, nodes, S, G, w, compiled=False), leaf, w
+    x, l, corner_leaf = clipped_boxes(tree, x, l)
+    n, T = x.shape[0], mesh.T
+    leaf, w, count = np.empty((n, 8), dtype=np.int64), np.empty((n, 8)), np.empty(n, dtype=np.int64)
+    col, val = octree_compiled.folded_pieces(
+        np.ascontiguousarray(x), np.ascontiguousarray(l), corner_leaf, tree.origin + tree.anchors * tree.h,
+        tree.sizes().astype(float), np.ascontiguousarray(mesh.conn, dtype=np.int64), float(tree.h),
+        T.indptr.astype(np.int64), T.indices.astype(np.int64), T.data.astype(float),
+        64 * max(int(np.diff(T.indptr).max()), 1), leaf, w, count)
+    return group_stencils(count, col, val, compiled), leaf, w
 
 
 # ---------------------------------------------------------------------------------------- system
@@ -319,36 +318,23 @@ class OctreeStepSystem:
 
     # ------------------------------------------------------------------ pattern
     def _build_pattern(self) -> None:
-        f = self.num_blocks
-        keys = [np.arange(f, dtype=np.int64) * (f + 1)]  # the diagonal (Dirichlet rows)
-        for g in self.basis.groups:
-            keys.append((g.stencils[:, :, None] * f + g.stencils[:, None, :]).ravel())
-        if self.corners is not None:
-            c = self.corners.nodes
-            keys.append((c[:, :, None] * f + c[:, None, :]).ravel())
-        if self.ghost is not None:
-            coo = self.ghost.tocoo()
-            keys.append(coo.row.astype(np.int64) * f + coo.col)
-        self.keys = np.unique(np.concatenate(keys))
-        rows = self.keys // f
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=f))]).astype(np.int32)
-        self.indices = (self.keys % f).astype(np.int32)
+        """The block pattern (the node pairs of every stencil and contact corner, the ghost's
+        entries, the diagonal), its AIJ layout and the groups' block offsets; compiled
+        (:func:`mpmx.octree_compiled.block_layout`) unless ``compiled`` is False."""
+        from mpmx import octree_compiled as oc
+
+        fast = oc.AVAILABLE and self._use_compiled is not False
+        cliques = [g.stencils for g in self.basis.groups]
+        if self.corners is not None:  # the corners of one leaf share their nodes: one clique each
+            cliques.append(self.corners.nodes[np.unique(self.corners.cell, return_index=True)[1]])
+        for name, value in oc.block_layout(self.num_blocks, cliques, self.ghost, fast).items():
+            setattr(self, name, value)
         self.nnzb = self.keys.size
-        per_row = np.diff(self.indptr).astype(np.int64)
-        self.row_stride = 3 * per_row
-        start = self.indptr[:-1].astype(np.int64)
-        self.block_base = 9 * start[rows] + 3 * (np.arange(self.nnzb) - start[rows])  # AIJ offset of (0, 0)
-        self.aij_indptr = np.concatenate([[0], np.cumsum(np.repeat(3 * per_row, 3))]).astype(np.int32)
-        cols = (3 * self.indices.astype(np.int64)[:, None] + np.arange(3)).ravel()
-        length = np.repeat(3 * per_row, 3)
-        idx = (np.arange(9 * self.nnzb) - np.repeat(self.aij_indptr[:-1].astype(np.int64), length)
-               + np.repeat(np.repeat(3 * start, 3), length))
-        self.aij_indices = cols[idx].astype(np.int32)
+        self.row_stride = 3 * np.diff(self.indptr).astype(np.int64)
         # per group: AIJ offset of every stencil block (u, t), flat over (stencil, u, t)
-        self.group_posmap = []
-        for g in self.basis.groups:
-            k = (g.stencils[:, :, None] * f + g.stencils[:, None, :]).ravel()
-            self.group_posmap.append(self.block_base[np.searchsorted(self.keys, k)].astype(np.int32))
+        slots = oc.stencil_slots if fast else oc.slots_numpy
+        self.group_posmap = [slots(self.indptr, self.indices, self.block_base, g.stencils)
+                             for g in self.basis.groups]
         self.table_stride = self.row_stride[self.local_block] if self.local_block.size else np.zeros(0, np.int64)
 
     def slots(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -510,10 +496,14 @@ class OctreeStepSystem:
 
 
 # ---------------------------------------------------------------------------------------- contact
-def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None) -> ContactCorners | None:
+def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None,
+                      compiled: bool | None = None) -> ContactCorners | None:
     """The broad phase's corners (found on any grid) with their Q1 basis on the octree: the
     leaf holding each corner (``cell``), its 8 nodes folded through T into free nodes
-    (``nodes`` (nc, w), padded) and weights ``N`` (nc, w)."""
+    (``nodes`` (nc, w), padded) and weights ``N`` (nc, w); ``compiled`` (default: when numba
+    is there): :func:`mpmx.octree_compiled.corner_weights`."""
+    from mpmx import octree_compiled
+
     if corners is None or corners.size == 0:
         return corners
     tree = mesh.tree
@@ -524,7 +514,17 @@ def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None) -> Conta
         raise StepFailure(f"{int(np.sum(leaf < 0))} GIMP corner(s) outside the octree")
     size = tree.sizes()[leaf]
     xi = (corners.X - (tree.origin + tree.anchors[leaf] * tree.h)) / size[:, None]
-    N8 = np.prod(np.where(CORNERS[None] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
-    nodes, N = mesh.reduce_padded(mesh.conn[leaf], N8[:, :, None])
-    corners.cell, corners.nodes, corners.N = leaf, nodes, N[:, :, 0]
+    if octree_compiled.AVAILABLE if compiled is None else compiled:
+        T = mesh.T
+        args = (np.ascontiguousarray(xi), leaf, np.ascontiguousarray(mesh.conn, dtype=np.int64),
+                T.indptr.astype(np.int64), T.indices.astype(np.int64), T.data.astype(float),
+                8 * max(int(np.diff(T.indptr).max()), 1))
+        w = octree_compiled.corner_weights(*args, np.empty((len(leaf), 0), dtype=np.int64), np.empty((len(leaf), 0)))
+        nodes, N = np.empty((len(leaf), w), dtype=np.int64), np.empty((len(leaf), w))
+        octree_compiled.corner_weights(*args, nodes, N)
+    else:
+        N8 = np.prod(np.where(CORNERS[None] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
+        nodes, N = mesh.reduce_padded(mesh.conn[leaf], N8[:, :, None], compiled=False)
+        N = N[:, :, 0]
+    corners.cell, corners.nodes, corners.N = leaf, nodes, N
     return corners
