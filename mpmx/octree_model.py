@@ -32,9 +32,10 @@ import numpy as np
 
 from mpmx.errors import StepFailure, collective
 from mpmx.grid import StructuredGrid
-from mpmx.octree import CORNERS, Octree, split_to_leaves
+from mpmx.octree import Octree, split_to_leaves
 from mpmx.octree_parallel import GimpSlabs, localise, owned, summed
-from mpmx.octree_system import OctreeMesh, OctreeStepSystem, corners_on_leaves, ghost_face_entries, leaf_basis
+from mpmx.octree_loads import corners_on_leaves, point_loads
+from mpmx.octree_system import OctreeMesh, OctreeStepSystem, ghost_face_entries, leaf_basis
 from mpmx.points import GimpState, take
 
 #: most levels below the base cells
@@ -459,29 +460,6 @@ def setup_octree_step(model, t_end: float, dt: float, log):
     system = step_system(model, system, fixed, t_end, dt)  # + the inertia in a dynamic stage
     return StepSetup(system=system, fixed=fixed, active_cells=loc.active, fill=loc.fill,
                      n_isolated=loc.n_isolated)
-
-
-def point_loads(mesh: OctreeMesh, touched: np.ndarray, x: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """(3 t,) the forces ``f`` (k, 3) [N] at the points ``x`` (k, 3) [m] (a traction's, on this
-    rank's GIMPs' faces) on the dofs of the free nodes ``touched`` (t,): the Q1 weights of the
-    leaf holding each point, folded through T (as a contact corner's). A point's leaf is one
-    its GIMP overlaps, so its nodes are among the touched ones; a node weighted zero (a point on
-    a leaf face) may not be, and is dropped."""
-    out = np.zeros(3 * touched.size)
-    if x.shape[0] == 0:
-        return out
-    tree = mesh.tree
-    eps = 1e-12 * tree.n * tree.base_h
-    X = np.clip(x, tree.origin + eps, tree.origin + tree.n * tree.base_h - eps)
-    leaf = tree.locate(X)
-    size = tree.sizes()[leaf]
-    xi = np.clip((X - (tree.origin + tree.anchors[leaf] * tree.h)) / size[:, None], 0.0, 1.0)
-    N8 = np.prod(np.where(CORNERS[None] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
-    nodes, N = mesh.reduce_padded(mesh.conn[leaf], N8[:, :, None])
-    pos = np.clip(np.searchsorted(touched, nodes), 0, touched.size - 1)
-    w = np.where(touched[pos] == nodes, N[:, :, 0], 0.0)
-    dofs = 3 * pos[:, :, None] + np.arange(3)
-    return np.bincount(dofs.ravel(), weights=(w[:, :, None] * f[:, None, :]).ravel(), minlength=out.size)
 
 
 def restore_leaves(model, levels: np.ndarray, anchors: np.ndarray, next_gid: int, history) -> None:

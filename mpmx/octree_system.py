@@ -33,7 +33,7 @@ from mpmx.assembly import TrialState, material_update
 from mpmx.contact.penalty import ContactCorners, narrow_phase
 from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid
-from mpmx.octree import CORNERS, Octree, clipped_boxes, gimp_basis
+from mpmx.octree import Octree, clipped_boxes, gimp_basis
 from mpmx.octree_ghost import ghost_face_entries, leaf_faces  # noqa: F401 (re-exported)
 from mpmx.octree_parallel import block_range, free_numbering
 from mpmx.points import GimpState
@@ -320,10 +320,11 @@ class OctreeStepSystem:
     def _build_pattern(self) -> None:
         """The block pattern (the node pairs of every stencil and contact corner, the ghost's
         entries, the diagonal), its AIJ layout and the groups' block offsets; compiled
-        (:func:`mpmx.octree_compiled.block_layout`) unless ``compiled`` is False."""
-        from mpmx import octree_compiled as oc
+        (:func:`mpmx.octree_pattern.block_layout`) unless ``compiled`` is False."""
+        from mpmx import octree_compiled
+        from mpmx import octree_pattern as oc
 
-        fast = oc.AVAILABLE and self._use_compiled is not False
+        fast = octree_compiled.AVAILABLE and self._use_compiled is not False
         cliques = [g.stencils for g in self.basis.groups]
         if self.corners is not None:  # the corners of one leaf share their nodes: one clique each
             cliques.append(self.corners.nodes[np.unique(self.corners.cell, return_index=True)[1]])
@@ -496,35 +497,3 @@ class OctreeStepSystem:
 
 
 # ---------------------------------------------------------------------------------------- contact
-def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None,
-                      compiled: bool | None = None) -> ContactCorners | None:
-    """The broad phase's corners (found on any grid) with their Q1 basis on the octree: the
-    leaf holding each corner (``cell``), its 8 nodes folded through T into free nodes
-    (``nodes`` (nc, w), padded) and weights ``N`` (nc, w); ``compiled`` (default: when numba
-    is there): :func:`mpmx.octree_compiled.corner_weights`."""
-    from mpmx import octree_compiled
-
-    if corners is None or corners.size == 0:
-        return corners
-    tree = mesh.tree
-    eps = 1e-12 * tree.n * tree.base_h  # a corner on (or just beyond) a face: the leaf inside
-    X = np.clip(corners.X, tree.origin + eps, tree.origin + tree.n * tree.base_h - eps)
-    leaf = tree.locate(X)
-    if np.any(leaf < 0):
-        raise StepFailure(f"{int(np.sum(leaf < 0))} GIMP corner(s) outside the octree")
-    size = tree.sizes()[leaf]
-    xi = (corners.X - (tree.origin + tree.anchors[leaf] * tree.h)) / size[:, None]
-    if octree_compiled.AVAILABLE if compiled is None else compiled:
-        T = mesh.T
-        args = (np.ascontiguousarray(xi), leaf, np.ascontiguousarray(mesh.conn, dtype=np.int64),
-                T.indptr.astype(np.int64), T.indices.astype(np.int64), T.data.astype(float),
-                8 * max(int(np.diff(T.indptr).max()), 1))
-        w = octree_compiled.corner_weights(*args, np.empty((len(leaf), 0), dtype=np.int64), np.empty((len(leaf), 0)))
-        nodes, N = np.empty((len(leaf), w), dtype=np.int64), np.empty((len(leaf), w))
-        octree_compiled.corner_weights(*args, nodes, N)
-    else:
-        N8 = np.prod(np.where(CORNERS[None] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
-        nodes, N = mesh.reduce_padded(mesh.conn[leaf], N8[:, :, None], compiled=False)
-        N = N[:, :, 0]
-    corners.cell, corners.nodes, corners.N = leaf, nodes, N
-    return corners

@@ -12,7 +12,8 @@ from mpmx.contact.rigid import RigidBody
 from mpmx.fem.linear import to_scipy
 from mpmx.materials import Hencky
 from mpmx.octree import Octree, clipped_boxes, gimp_basis, split_to_leaves
-from mpmx.octree_system import (OctreeMesh, OctreeStepSystem, corners_on_leaves,
+from mpmx.octree_loads import corners_on_leaves
+from mpmx.octree_system import (OctreeMesh, OctreeStepSystem,
                                 ghost_face_entries, leaf_basis, leaf_faces, reduce_stencils)
 from mpmx.points import fill_block
 
