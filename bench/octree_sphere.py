@@ -10,7 +10,7 @@ half space, the octree at dx refined = h/8 on the same block (the finest, conver
 Cases: the uniform mesh at h = 25 mm and h/2 (h/4: 262,144 GIMPs, with --fine), the uniform
 mesh at h solved by the octree code (`adaptivity` `uniform`: the same force to round-off), the
 octree with dx refined = h/4, h/8 and h/16 near the sphere and base cells of 2 h elsewhere
-(with --buffer also h/8 with a refinement buffer of h/2), and the octree on a block 4 times
+(with --buffer also h/8 with a refinement buffer of h/2, and h/4 with buffers of h/2 and h), and the octree on a block 4 times
 wider and deeper (closer to the half space). Each case runs in its own
 process (wall time and peak memory of that process). Prints a table.
 
@@ -91,6 +91,9 @@ CASES = {
     "octree h/8 (base 2h)": dict(h=H / 8, adaptivity="rigid body surface", base=2 * H),
     "octree h/16 (base 2h)": dict(h=H / 16, adaptivity="rigid body surface", base=2 * H),
     "octree h/8, buffer": dict(h=H / 8, adaptivity="rigid body surface", base=2 * H, buffer=H / 2),
+    "octree h/4, buffer h/2": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, buffer=H / 2),
+    "octree h/4, buffer h": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, buffer=H),
+    "octree h/4 (base h), buffer h": dict(h=H / 4, adaptivity="rigid body surface", base=H, buffer=H),
     "octree h/4, 4x block": dict(h=H / 4, adaptivity="rigid body surface", base=4 * H, scale=4.0),
 }
 
@@ -229,7 +232,8 @@ def main() -> None:
         print(json.dumps(evaluate_cost(args[1], float(args[2]), None if args[3] in ("none", "None") else float(args[3]),
                                        Path(args[4]), count_iterations=len(args) > 5 and args[5] == "1")))
         return
-    optional = {"uniform h/4": "--fine", "octree h/8, buffer": "--buffer"}
+    optional = {"uniform h/4": "--fine", "octree h/8, buffer": "--buffer", "octree h/4, buffer h/2": "--buffer",
+                "octree h/4, buffer h": "--buffer", "octree h/4 (base h), buffer h": "--buffer"}
     names = [n for n in CASES if n not in optional or optional[n] in args]
     if "--cost-only" in args:
         names, args = [], args + ["--cost"]
