@@ -14,7 +14,11 @@ octree with dx refined = h/4, h/8 and h/16 near the sphere and base cells of 2 h
 wider and deeper (closer to the half space). Each case runs in its own
 process (wall time and peak memory of that process). Prints a table.
 
-    .venv/bin/python bench/octree_sphere.py [--fine] [--buffer] [--cost | --cost-only] [--rounds N]
+    .venv/bin/python bench/octree_sphere.py [--fine] [--buffer] [--far-field] [--cost | --cost-only] [--rounds N]
+
+``--far-field``: the octree on base cells of h and h/2 (h/4, h/8, h/16): how much the coarse
+base cells away from the contact stiffen the block (the default reference, h/16 on base 2h,
+is not converged there: README).
 
 ``--cost``: the per-GIMP cost of a load step on the octree path against the compiled uniform
 path (issue 14's target: at most 1.5x): the step setup and one Newton evaluation (residual and
@@ -94,6 +98,10 @@ CASES = {
     "octree h/4, buffer h/2": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, buffer=H / 2),
     "octree h/4, buffer h": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, buffer=H),
     "octree h/4 (base h), buffer h": dict(h=H / 4, adaptivity="rigid body surface", base=H, buffer=H),
+    "octree h/4 (base h/2)": dict(h=H / 4, adaptivity="rigid body surface", base=H / 2),
+    "octree h/8 (base h)": dict(h=H / 8, adaptivity="rigid body surface", base=H),
+    "octree h/8 (base h/2)": dict(h=H / 8, adaptivity="rigid body surface", base=H / 2),
+    "octree h/16 (base h/2)": dict(h=H / 16, adaptivity="rigid body surface", base=H / 2),
     "octree h/4, 4x block": dict(h=H / 4, adaptivity="rigid body surface", base=4 * H, scale=4.0),
 }
 
@@ -233,7 +241,9 @@ def main() -> None:
                                        Path(args[4]), count_iterations=len(args) > 5 and args[5] == "1")))
         return
     optional = {"uniform h/4": "--fine", "octree h/8, buffer": "--buffer", "octree h/4, buffer h/2": "--buffer",
-                "octree h/4, buffer h": "--buffer", "octree h/4 (base h), buffer h": "--buffer"}
+                "octree h/4, buffer h": "--buffer", "octree h/4 (base h), buffer h": "--buffer",
+                "octree h/4 (base h/2)": "--far-field", "octree h/8 (base h)": "--far-field",
+                "octree h/8 (base h/2)": "--far-field", "octree h/16 (base h/2)": "--far-field"}
     names = [n for n in CASES if n not in optional or optional[n] in args]
     if "--cost-only" in args:
         names, args = [], args + ["--cost"]
