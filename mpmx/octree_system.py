@@ -287,6 +287,7 @@ class OctreeStepSystem:
         self.local_block = np.concatenate([g.stencils.ravel() for g in basis.groups] or
                                           [np.zeros(0, dtype=np.int64)]).astype(np.int64)
         self._use_compiled = compiled
+        self._leaf_slots = None  # (leaves holding corners, their AIJ slots), :meth:`_corner_leaf_slots`
         with self.timer("pattern"):
             self._build_pattern()
         self.f_body = np.zeros(self.num_dofs)
@@ -411,14 +412,31 @@ class OctreeStepSystem:
         return f_int - f_ext, f_int, f_ext, K, trial, contact
 
     def _contact_data(self, contact, data: np.ndarray) -> None:
+        """The penetrating corners' stiffness N N^T (x) K_c, summed per leaf (the corners of a
+        leaf share its folded nodes) before the scatter; the leaves' AIJ slots are found once
+        per step (:meth:`_corner_leaf_slots`)."""
         act = np.flatnonzero(contact.active)
         if act.size == 0:
             return
-        nodes, N = self.corners.nodes[act], self.corners.N[act]
-        Kc = contact.stiffness[act].reshape(-1, 1, 1, 9)
-        Ke = N[:, :, None, None] * N[:, None, :, None] * Kc  # (c, a, b, 9)
-        s = self.slots(nodes[:, :, None], nodes[:, None, :])
-        data += np.bincount(s.ravel(), weights=Ke.ravel(), minlength=data.size)
+        cell = self.corners.cell[act]
+        order = np.argsort(cell, kind="stable")
+        act, cell = act[order], cell[order]
+        N = self.corners.N[act]
+        Ke = N[:, :, None, None] * N[:, None, :, None] * contact.stiffness[act].reshape(-1, 1, 1, 9)
+        starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+        leaves, slots = self._corner_leaf_slots()
+        s = slots[np.searchsorted(leaves, cell[starts])]
+        data += np.bincount(s.ravel(), weights=np.add.reduceat(Ke, starts, axis=0).ravel(),
+                            minlength=data.size)
+
+    def _corner_leaf_slots(self) -> tuple[np.ndarray, np.ndarray]:
+        """(L,) the leaves holding contact corners, sorted, and (L, w, w, 9) the AIJ slots of
+        their folded nodes' blocks (made on the first call of the step)."""
+        if self._leaf_slots is None:
+            leaves, first = np.unique(self.corners.cell, return_index=True)
+            nodes = self.corners.nodes[first]
+            self._leaf_slots = (leaves, self.slots(nodes[:, :, None], nodes[:, None, :]))
+        return self._leaf_slots
 
     def _gimps_compiled(self, du, trial, f_int, data) -> None:
         from mpmx.compiled import hencky_group
