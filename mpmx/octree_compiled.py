@@ -372,3 +372,26 @@ def corner_weights(xi, leaf, conn, indptr, indices, data, width, nodes, N):
             nodes[q, r] = bn[r] if r < m else bn[0]
             N[q, r] = bv[r, 0] if r < m else 0.0
     return most
+
+
+@_njit
+def add_corner_stiffness(active, row, N, K, slots, data):
+    """data[slots[row[c], a, b, k]] += N[c, a] N[c, b] K[c, k] for the corners ``active``: the
+    contact corners' stiffness N N^T (x) K_c on the AIJ values ``data`` (the numpy twin:
+    :meth:`mpmx.octree_system.OctreeStepSystem._contact_data` with ``compiled`` False);
+    ``row`` (nc,) the row of each corner's leaf in ``slots`` (L, w, w, 9), ``K`` (nc, 3, 3)."""
+    w = N.shape[1]
+    for t in range(active.shape[0]):
+        c = active[t]
+        r = row[c]
+        for a in range(w):
+            na = N[c, a]
+            if na == 0.0:
+                continue
+            for b in range(w):
+                nab = na * N[c, b]
+                if nab == 0.0:
+                    continue
+                for i in range(3):
+                    for j in range(3):
+                        data[slots[r, a, b, 3 * i + j]] += nab * K[c, i, j]

@@ -414,9 +414,18 @@ class OctreeStepSystem:
     def _contact_data(self, contact, data: np.ndarray) -> None:
         """The penetrating corners' stiffness N N^T (x) K_c, summed per leaf (the corners of a
         leaf share its folded nodes) before the scatter; the leaves' AIJ slots are found once
-        per step (:meth:`_corner_leaf_slots`)."""
+        per step (:meth:`_corner_leaf_slots`). Compiled (:func:`mpmx.octree_compiled.
+        add_corner_stiffness`, corner by corner) unless the system's ``compiled`` is False."""
+        from mpmx import octree_compiled
+
         act = np.flatnonzero(contact.active)
         if act.size == 0:
+            return
+        leaves, slots = self._corner_leaf_slots()
+        if octree_compiled.AVAILABLE and self._use_compiled is not False:
+            row = np.searchsorted(leaves, self.corners.cell)
+            octree_compiled.add_corner_stiffness(act, row, np.ascontiguousarray(self.corners.N),
+                                                 np.ascontiguousarray(contact.stiffness), slots, data)
             return
         cell = self.corners.cell[act]
         order = np.argsort(cell, kind="stable")
@@ -424,7 +433,6 @@ class OctreeStepSystem:
         N = self.corners.N[act]
         Ke = N[:, :, None, None] * N[:, None, :, None] * contact.stiffness[act].reshape(-1, 1, 1, 9)
         starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
-        leaves, slots = self._corner_leaf_slots()
         s = slots[np.searchsorted(leaves, cell[starts])]
         data += np.bincount(s.ravel(), weights=np.add.reduceat(Ke, starts, axis=0).ravel(),
                             minlength=data.size)

@@ -157,6 +157,24 @@ def test_tangent_against_finite_difference(setup, compiled):
     assert err < 1e-7
 
 
+def test_compiled_contact_stiffness_matches_numpy_twin(setup):
+    """The contact corners' stiffness on the AIJ values: the compiled corner-by-corner scatter
+    (octree_compiled.add_corner_stiffness) against the numpy sum per leaf, next to hanging
+    nodes."""
+    from mpmx.contact.penalty import narrow_phase
+
+    out = []
+    for compiled in (False, True):
+        system = _system(setup, compiled)
+        du = 1e-3 * np.random.default_rng(5).normal(size=system.num_dofs)
+        contact = narrow_phase(system.corners, du[system.corner_dofs], system.bodies)
+        data = np.zeros(system.nnzb * 9)
+        system._contact_data(contact, data)
+        out.append(data)
+    assert 10 < contact.active.sum() and np.abs(out[0]).max() > 0.0
+    assert np.abs(out[1] - out[0]).max() < 1e-14 * np.abs(out[0]).max()
+
+
 def test_compiled_kernel_matches_numpy_twin(setup):
     rng = np.random.default_rng(6)
     out = []
