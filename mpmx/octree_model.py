@@ -407,8 +407,8 @@ def setup_octree_step(model, t_end: float, dt: float, log):
 
     run, timer, comm = model.octree, model.timer, model.background.comm
     with timer("octree"):
-        if model.bodies:  # at t_end (turned; a free body at its predicted pose)
-            place_bodies(model, t_end, dt)
+        placed = place_bodies(model, t_end, dt) if model.bodies else None  # at t_end: turned, a
+        # free body at its predicted pose (the refinement follows them)
         tree = step_tree(run, model.bodies, model.path.stage_of(t_end - dt))
         made = _split(model, tree)
         mesh = OctreeMesh(tree, comm, run.slabs)
@@ -426,7 +426,7 @@ def setup_octree_step(model, t_end: float, dt: float, log):
              + (f" ({made} from splits)" if made else ""))
     run.history.append((tree.num_leaves, mesh.num_blocks, count))
     with timer("contact"):
-        corners = collective(comm, corners_on_leaves, mesh, contact_search(model, t_end, dt))
+        corners = collective(comm, corners_on_leaves, mesh, contact_search(model, t_end, dt, placed))
     log.contact_search()
     ghost = None
     with timer("ghost"):

@@ -107,11 +107,12 @@ def place_bodies(model: Model, t_end: float, dt: float):
     return db, margins, motion
 
 
-def contact_search(model: Model, t_end: float, dt: float):
-    """Stage 2: place the rigid bodies at ``t_end``; broad phase over this rank's GIMP corners."""
+def contact_search(model: Model, t_end: float, dt: float, placed: tuple | None = None):
+    """Stage 2: place the rigid bodies at ``t_end`` (``placed``: what :func:`place_bodies`
+    returned, when they are placed already); broad phase over this rank's GIMP corners."""
     if not model.bodies:
         return None
-    db, margins, motion = place_bodies(model, t_end, dt)
+    db, margins, motion = placed if placed is not None else place_bodies(model, t_end, dt)
     st = model.state
     return broad_phase(model.grid, st.x, st.l, st.gid, corner_stiffness(model, st), model.bodies,
                        margins, db, model.friction, motion=motion)

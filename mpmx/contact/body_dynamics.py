@@ -81,9 +81,11 @@ class Newmark:
 
     @property
     def impulse(self) -> bool:
-        """The contact acts as an impulse over the step (:func:`advance`): in trapezoidal steps
-        (as :attr:`mpmx.dynamics.newmark.Newmark.impulse`)."""
-        return self.beta == 0.25 and self.gamma == 0.5
+        """The contact acts as an impulse over the step (:func:`advance`;
+        :func:`mpmx.dynamics.newmark.contact_as_impulse`)."""
+        from mpmx.dynamics.newmark import contact_as_impulse
+
+        return contact_as_impulse(self.beta, self.gamma)
 
 
 def _rates(x: np.ndarray, v_n: np.ndarray, a_n: np.ndarray, nm: Newmark) -> tuple[np.ndarray, np.ndarray]:

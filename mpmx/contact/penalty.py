@@ -158,7 +158,8 @@ class FrictionHistory:
         out, slip = np.zeros((keys.size, 3)), np.zeros(keys.size, dtype=bool)
         if self.keys.size == 0:
             return out, slip
-        pos, hit = _find(self.keys, keys)
+        pos = np.clip(np.searchsorted(self.keys, keys), 0, self.keys.size - 1)
+        hit = self.keys[pos] == keys
         out[hit] = self.f_T[pos[hit]]
         if self.slip is not None:
             slip[hit] = self.slip[pos[hit]]
@@ -171,12 +172,6 @@ class FrictionHistory:
             keys, f_T, slip = (np.concatenate(comm.allgather(a)) for a in (keys, f_T, slip))
         order = np.argsort(keys, kind="stable")
         return cls(keys=keys[order], f_T=f_T[order].reshape(-1, 3), slip=slip[order].astype(bool))
-
-
-def _find(sorted_keys: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position of each of ``keys`` in the non-empty ``sorted_keys`` and whether it is there."""
-    pos = np.clip(np.searchsorted(sorted_keys, keys), 0, sorted_keys.size - 1)
-    return pos, sorted_keys[pos] == keys
 
 
 @dataclass
@@ -306,7 +301,7 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
         active = f_N > 0.0
         a = np.flatnonzero(active)
         g = gap[a]
-        curv = np.where(np.abs(g) > 0.0, f_N[a] / np.where(g != 0.0, g, 1.0), 0.0)
+        curv = np.divide(f_N[a], g, out=np.zeros(a.size), where=g != 0.0)  # f_N / g
         stiffness[a] = (dfN[a, None, None] * normal[a, :, None] * normal[a, None, :]
                         - curv[:, None, None] * B[a])
     else:

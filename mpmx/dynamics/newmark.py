@@ -77,17 +77,8 @@ class Newmark:
 
     @property
     def impulse(self) -> bool:
-        """The contact acts as an impulse over the step (trapezoidal steps: module doc, Contact);
-        with gamma > 1/2 (and beta != 1/4) it is the force at the step's end, carried in the
-        accelerations as every other force (that impulse form, tried, let the damped rule pump
-        velocity into the nodes that a sliver of GIMP volume supports)."""
-        return self.trapezoidal
-
-    @property
-    def trapezoidal(self) -> bool:
-        """beta = 1/4, gamma = 1/2: the energy-conserving rule, with the contact as an impulse
-        of the discrete-gradient force (module doc, Contact)."""
-        return self.beta == 0.25 and self.gamma == 0.5
+        """The contact acts as an impulse over the step (:func:`contact_as_impulse`)."""
+        return contact_as_impulse(self.beta, self.gamma)
 
     @property
     def mass_factor(self) -> float:
@@ -103,6 +94,15 @@ class Newmark:
     def velocity(self, v: np.ndarray, a: np.ndarray, a_new: np.ndarray) -> np.ndarray:
         """Velocity [m/s] at the step end."""
         return v + self.dt * ((1.0 - self.gamma) * a + self.gamma * a_new)
+
+
+def contact_as_impulse(beta: float, gamma: float) -> bool:
+    """Whether a Newmark step takes the rigid-body contact as an impulse over the step: in
+    trapezoidal steps (beta = 1/4, gamma = 1/2; module doc, Contact). With gamma > 1/2 it is the
+    force at the step's end, carried in the accelerations as every other force (the impulse
+    form, tried, let the damped rule pump velocity into the nodes that a sliver of GIMP volume
+    supports)."""
+    return beta == 0.25 and gamma == 0.5
 
 
 def gimp_mass(model: "Model", state: "GimpState | None" = None) -> np.ndarray:
@@ -384,10 +384,7 @@ def contact_impulse_rate(system: "DynamicSystem", contact) -> np.ndarray | None:
     has = contact is not None and bool(np.any(contact.force))
     if not comm.allreduce(has, op=MPI.LOR):
         return None
-    f_c = np.zeros(inner.num_dofs)
-    if has:
-        f_c = np.bincount(inner.corner_dofs.ravel(), minlength=inner.num_dofs,
-                          weights=np.einsum("ca,ci->cai", inner.corners.N, contact.average_force).ravel())
+    f_c = nodal_corner_forces(inner, contact.average_force) if has else np.zeros(inner.num_dofs)
     if system.mass_solver is None:
         system.mass_solver = MassSolver(inner, system.mass_data, system.fixed)
     return system.mass_solver.solve([f_c])[0]
