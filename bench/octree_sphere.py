@@ -3,22 +3,26 @@
 Quarter model: a block W x W x D (W = D = 0.2 m, E = 1 MPa, nu = 0.3) on rollers at x = 0,
 y = 0 (symmetry) and z = 0, free elsewhere; a rigid sphere of radius R = 0.2 m (icosphere, 6
 subdivisions) centred on the symmetry axis, pressed d = 3.125 mm in 4 increments, so that the
-Hertz contact radius a = sqrt(R d) = 25 mm = W / 8. The reference is Hertz's half space,
-F = 4/3 E/(1 - nu^2) sqrt(R) d^(3/2) (a quarter of it here), and, because the block is not a
-half space, the octree at dx refined = h/8 on the same block (the finest, converged run).
+Hertz contact radius a = sqrt(R d) = 25 mm = W / 8. The reference is the conforming FEM of the
+same block (``FEM_REFERENCE``: bench/sphere_fem_reference.py, Richardson's limit of three graded
+meshes, times the facets' factor measured by ``--facets``); Hertz's half space,
+F = 4/3 E/(1 - nu^2) sqrt(R) d^(3/2) (a quarter of it here), is 10 % below that finite block.
 
 Cases: the uniform mesh at h = 25 mm and h/2 (h/4: 262,144 GIMPs, with --fine), the uniform
 mesh at h solved by the octree code (`adaptivity` `uniform`: the same force to round-off), the
-octree with dx refined = h/4, h/8 and h/16 near the sphere and base cells of 2 h elsewhere
-(with --buffer also h/8 with a refinement buffer of h/2, and h/4 with buffers of h/2 and h), and the octree on a block 4 times
-wider and deeper (closer to the half space). Each case runs in its own
-process (wall time and peak memory of that process). Prints a table.
+octree with dx refined = h/4, h/8 and h/16 near the sphere and base cells of 2 h elsewhere, the
+octree h/4 graded by 4 `refinement layers`, and the octree on a block 4 times wider and deeper
+(closer to the half space). Each case runs in its own process (wall time and peak memory of
+that process). Prints a table.
 
-    .venv/bin/python bench/octree_sphere.py [--fine] [--buffer] [--far-field] [--cost | --cost-only] [--rounds N]
+    .venv/bin/python bench/octree_sphere.py [--fine] [--buffer] [--far-field] [--layers] [--facets]
+                                            [--cost | --cost-only] [--rounds N]
 
+``--buffer``: h/8 with a refinement buffer of h/2, and h/4 with buffers of h/2 and h.
 ``--far-field``: the octree on base cells of h and h/2 (h/4, h/8, h/16): how much the coarse
-base cells away from the contact stiffen the block (the default reference, h/16 on base 2h,
-is not converged there: README).
+base cells away from the contact stiffen the block. ``--layers``: the octree h/4 graded by 1,
+2, 3 and 5 `refinement layers` (base 2h), and 2 (base h). ``--facets``: the octree h/8 with
+icospheres of 5 and 7 subdivisions, extrapolated to the exact sphere (``FACET_FACTOR``).
 
 ``--cost``: the per-GIMP cost of a load step on the octree path against the compiled uniform
 path (issue 14's target: at most 1.5x): the step setup and one Newton evaluation (residual and
@@ -51,19 +55,31 @@ def hertz_force() -> float:
     return 4.0 / 3.0 * E / (1 - NU**2) * np.sqrt(R) * DEPTH**1.5 / 4.0
 
 
-def sphere_stl(folder: Path) -> Path:
+#: the FEM reference (bench/sphere_fem_reference.py, 15 Dec 2026): Richardson's limit of the
+#: conforming Hencky FEM of this block with the exact sphere, levels 1, 2, 3 (8,232, 73,167 and
+#: 238,521 dofs: 32.6208, 32.0662, 31.9799 N; observed order 2.25; the finest 0.18 % off it)
+FEM_EXACT_SPHERE = 31.922
+#: the icosphere's facets against the exact sphere (``--facets``: the octree h/8 with 5, 6 and 7
+#: subdivisions, 33.9079, 34.3229, 34.4300 N, extrapolated at order 1.96 to 34.4672 N)
+FACET_FACTOR = 0.99581
+#: the reference of the table: the FEM force for this bench's faceted sphere (6 subdivisions)
+FEM_REFERENCE = FEM_EXACT_SPHERE * FACET_FACTOR
+
+
+def sphere_stl(folder: Path, subdivisions: int = 6) -> Path:
     import trimesh
 
-    path = folder / "sphere.stl"
+    path = folder / ("sphere.stl" if subdivisions == 6 else f"sphere{subdivisions}.stl")
     if not path.exists():
-        s = trimesh.creation.icosphere(6, radius=R)
+        s = trimesh.creation.icosphere(subdivisions, radius=R)
         s.apply_translation([0.0, 0.0, R])  # touching z = 0; placed "on top" of the block
         s.export(path)
     return path
 
 
 def config(folder: Path, h: float, adaptivity: str = "none", base: float | None = None,
-           scale: float = 1.0, increments: int = 4, buffer: float = 0.0) -> dict:
+           scale: float = 1.0, increments: int = 4, buffer: float = 0.0, layers: int = 0,
+           subdivisions: int = 6) -> dict:
     w, d = W * scale, D * scale
     margin = max(h, base or h)  # room for the free faces' lateral bulge
     mesh = {"domain size x": w + margin, "domain size y": w + margin, "domain size z": d,
@@ -72,6 +88,8 @@ def config(folder: Path, h: float, adaptivity: str = "none", base: float | None 
         mesh["base element size"] = base
     if buffer:
         mesh["refinement buffer"] = buffer
+    if layers:
+        mesh["refinement layers"] = layers
     return {
         "Mesh": mesh,
         "Initial GIMP distribution": {"Initial GIMP distribution x": w, "Initial GIMP distribution y": w,
@@ -79,7 +97,7 @@ def config(folder: Path, h: float, adaptivity: str = "none", base: float | None 
         "Boundary conditions": {"neg x-plane": "roller", "neg y-plane": "roller", "neg z-plane": "roller"},
         "Material": {"number of layers": 1, "layers": [
             {"type": "Elastic", "assigned material properties": {"E": E, "nu": NU}}]},
-        "Rigid body": {"geometry": str(sphere_stl(folder)), "prescribed displacement z": -DEPTH,
+        "Rigid body": {"geometry": str(sphere_stl(folder, subdivisions)), "prescribed displacement z": -DEPTH,
                        "normal penalty factor": 50},
         "Solver": {"solve type": "static", "number of increments": increments},
         "Output Data": {"vtu data": "no", "vtk data": "no"},
@@ -103,6 +121,14 @@ CASES = {
     "octree h/8 (base h/2)": dict(h=H / 8, adaptivity="rigid body surface", base=H / 2),
     "octree h/16 (base h/2)": dict(h=H / 16, adaptivity="rigid body surface", base=H / 2),
     "octree h/4, 4x block": dict(h=H / 4, adaptivity="rigid body surface", base=4 * H, scale=4.0),
+    "octree h/4 (base 2h), layers 1": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, layers=1),
+    "octree h/4 (base 2h), layers 2": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, layers=2),
+    "octree h/4 (base 2h), layers 3": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, layers=3),
+    "octree h/4 (base 2h), layers 4": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, layers=4),
+    "octree h/4 (base 2h), layers 5": dict(h=H / 4, adaptivity="rigid body surface", base=2 * H, layers=5),
+    "octree h/4 (base h), layers 2": dict(h=H / 4, adaptivity="rigid body surface", base=H, layers=2),
+    "octree h/8 (base 2h), icosphere 5": dict(h=H / 8, adaptivity="rigid body surface", base=2 * H, subdivisions=5),
+    "octree h/8 (base 2h), icosphere 7": dict(h=H / 8, adaptivity="rigid body surface", base=2 * H, subdivisions=7),
 }
 
 
@@ -243,7 +269,11 @@ def main() -> None:
     optional = {"uniform h/4": "--fine", "octree h/8, buffer": "--buffer", "octree h/4, buffer h/2": "--buffer",
                 "octree h/4, buffer h": "--buffer", "octree h/4 (base h), buffer h": "--buffer",
                 "octree h/4 (base h/2)": "--far-field", "octree h/8 (base h)": "--far-field",
-                "octree h/8 (base h/2)": "--far-field", "octree h/16 (base h/2)": "--far-field"}
+                "octree h/8 (base h/2)": "--far-field", "octree h/16 (base h/2)": "--far-field",
+                "octree h/4 (base 2h), layers 1": "--layers", "octree h/4 (base 2h), layers 2": "--layers",
+                "octree h/4 (base 2h), layers 3": "--layers", "octree h/4 (base 2h), layers 5": "--layers",
+                "octree h/4 (base h), layers 2": "--layers",
+                "octree h/8 (base 2h), icosphere 5": "--facets", "octree h/8 (base 2h), icosphere 7": "--facets"}
     names = [n for n in CASES if n not in optional or optional[n] in args]
     if "--cost-only" in args:
         names, args = [], args + ["--cost"]
@@ -260,19 +290,26 @@ def main() -> None:
                 continue
             rows[name] = json.loads(proc.stdout.strip().splitlines()[-1])
             print(f"  {name}: {rows[name]}", file=sys.stderr, flush=True)
-        ref_name = "octree h/16 (base 2h)" if "octree h/16 (base 2h)" in rows else "octree h/8 (base 2h)"
-        ref = rows.get(ref_name, {}).get("force")
+        ref = FEM_REFERENCE
         hz = hertz_force()
         if rows:
             print(f"\nsphere R = {R} m into a {W} x {W} x {D} m quarter block, d = {DEPTH * 1e3:.4g} mm, "
-                  f"a = {A_HERTZ * 1e3:.4g} mm; Hertz (quarter) F = {hz:.5g} N; reference: {ref_name}"
-                  f" F = {ref if ref is None else f'{ref:.5g}'} N\n")
-            print("| case | F [N] | vs reference | vs Hertz | dofs | GIMPs | wall [s] | peak memory [MB] |")
+                  f"a = {A_HERTZ * 1e3:.4g} mm; Hertz (quarter) F = {hz:.5g} N; reference: the FEM "
+                  f"F = {FEM_EXACT_SPHERE:.5g} N (exact sphere) x {FACET_FACTOR} (facets) = {ref:.5g} N\n")
+            print("| case | F [N] | vs FEM | vs Hertz | dofs | GIMPs | wall [s] | peak memory [MB] |")
             print("|---|---|---|---|---|---|---|---|")
         for name, r in rows.items():
-            vs_ref = f"{100 * (r['force'] / ref - 1):+.2f} %" if ref else "-"
+            vs_ref = f"{100 * (r['force'] / ref - 1):+.2f} %"
             print(f"| {name} | {r['force']:.5g} | {vs_ref} | {100 * (r['force'] / hz - 1):+.2f} % | "
                   f"{r['dofs']} | {r['gimps']} | {r['wall']:.1f} | {r['peak_MB']:.0f} |")
+        facets = [rows.get(n, {}).get("force") for n in ("octree h/8 (base 2h), icosphere 5", "octree h/8 (base 2h)",
+                                                         "octree h/8 (base 2h), icosphere 7")]
+        if None not in facets:
+            from mpmx.fem.indentation import richardson
+
+            exact, p = richardson(facets)
+            print(f"\nfacets: the exact sphere's force {exact:.5g} N (order {p:.2f}); the 6-subdivision "
+                  f"icosphere's is {facets[1] / exact:.5f} of it (FACET_FACTOR = {FACET_FACTOR})")
         if "--cost" in args:
             folder = Path(tmp) / "cost"
             folder.mkdir()

@@ -56,6 +56,7 @@ class OctreeRun:
     solver: object = None  # the run's LinearSolver (its rigid modes follow the mesh)
     history: list = field(default_factory=list)  # (leaves, free nodes, GIMPs) per step
     stages: list = field(default_factory=list)  # (adaptivity, buffer [m]) per stage (Stages)
+    layers: int = 0  # a leaf within this many of its widths of a surface is split (grading)
 
     def refinement(self, stage: int) -> tuple[str, float]:
         """(adaptivity, refinement buffer [m]) of ``stage`` (0-based): its own, or the Mesh's."""
@@ -115,11 +116,13 @@ def octree_settings(config: dict) -> tuple[str, float, int] | None:
     return kind, base, levels
 
 
-def _refine_around_bodies(tree: Octree, bodies: list, buffer: float) -> Octree:
+def _refine_around_bodies(tree: Octree, bodies: list, buffer: float, layers: int = 0) -> Octree:
     """Split, down to the finest level, the leaves a body's surface passes through or that lie
-    within ``buffer`` [m] of it: the closest surface point to the leaf centre lies in the leaf
-    box grown by ``buffer`` (max norm), or the signed distance changes sign between the leaf's
-    corners and centre. Then 2:1 balance. A leaf found clear stays clear in the next rounds:
+    within ``buffer`` [m] plus ``layers`` of their own widths of it: the closest surface point
+    to the leaf centre lies in the leaf box grown by that much (max norm), or the signed
+    distance changes sign between the leaf's corners and centre. Then 2:1 balance. With
+    ``layers`` n, each coarser level begins about n of its own cells beyond the finer one (a
+    graded mesh: the cells grow with the distance from the body). A leaf found clear stays clear in the next rounds:
     only the new (split) leaves are tested again."""
     corners = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], dtype=float)
     missed = np.zeros(0, dtype=np.int64)  # keys of the leaves tested and not hit: they stay so
@@ -137,7 +140,7 @@ def _refine_around_bodies(tree: Octree, bodies: list, buffer: float) -> Octree:
         pts = (lo[:, None, :] + corners[None] * size[:, None, None]).reshape(-1, 3)
         for body in bodies:
             sd = body.signed_distance(np.concatenate([c, pts]))  # one query: centres, then corners
-            near = np.max(np.abs(sd.closest[:coarse.size] - c), axis=1) <= 0.5 * size * (1.0 + 1e-9) + buffer
+            near = np.max(np.abs(sd.closest[:coarse.size] - c), axis=1) <= (0.5 + layers) * size * (1.0 + 1e-9) + buffer
             gap, g = sd.gap[:coarse.size], sd.gap[coarse.size:].reshape(-1, 8)
             crossing = (np.min(g, axis=1) < 0.0) & (np.max(g, axis=1) > 0.0) \
                 | (np.sign(gap)[:, None] * g < 0.0).any(axis=1)
@@ -198,7 +201,7 @@ def step_tree(run: OctreeRun, bodies: list, stage: int = 0) -> Octree:
             tree = tree.refine(np.ones(tree.num_leaves, dtype=bool))
         return tree
     with _serial_kernels():
-        return _refine_around_bodies(run.base, bodies, buffer)
+        return _refine_around_bodies(run.base, bodies, buffer, run.layers)
 
 
 def stage_refinements(config: dict) -> list[tuple[str, float]]:
@@ -284,7 +287,8 @@ def build_octree_model(config: dict, comm):
         body.move_to(b)
     slabs = GimpSlabs.of_box(g_origin, g_extent, comm)
     run = OctreeRun(kind=kind, base=base, buffer=float(mesh_cfg.get("refinement buffer", 0.0)), next_gid=0,
-                    slabs=slabs, per_cell=per, stages=stage_refinements(config))
+                    slabs=slabs, per_cell=per, stages=stage_refinements(config),
+                    layers=int(mesh_cfg.get("refinement layers", 0)))
     tree = _refine_partial(step_tree(run, bodies), g_origin, g_origin + g_extent)
     state = gimps_on_leaves(tree, g_origin, g_extent, base.h, per)  # every rank: all of them
     run.next_gid = state.size

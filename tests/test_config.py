@@ -53,7 +53,7 @@ def test_tutorial_loads_and_defaults_are_filled(tmp_path: Path, tutorial: dict) 
                               "dx refined": 0.4, "domain origin x": 0.0,
                               "domain origin y": 0.0, "domain origin z": 0.0,
                               "adaptivity": "none", "base element size": None,
-                              "refinement buffer": 0.0}
+                              "refinement buffer": 0.0, "refinement layers": 0}
     gimps = config["Initial GIMP distribution"]
     assert gimps["GIMPs per element"] == 2
     assert [gimps[f"Initial GIMP distribution origin {a}"] for a in "xyz"] == [0.0, 0.0, 0.0]

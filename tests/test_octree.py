@@ -279,3 +279,38 @@ def test_gimp_basis_equals_the_box_average_of_the_q1_field():
                     total += vol * q1_values(tree, lattice, conn, u, leaf, c[None])[0]
         slow[p] = total / np.prod(hi - lo)
     assert np.max(np.abs(fast - slow)) < 1e-12
+
+
+@pytest.mark.parametrize("layers", [1, 2])
+def test_refinement_layers_grade_the_leaves_with_the_distance(tmp_path, layers):
+    """`refinement layers` n: a leaf of size s that stays coarse has its centre more than
+    (1/2 + n) s from the body's surface, so a point at distance t from it lies in a leaf of the
+    finest level or of size s < t / (n - sqrt(3)/2 + 1/2) (the 2:1 balance only makes leaves
+    smaller); n = 0 is the mesh without the key; more layers, more leaves."""
+    import trimesh
+
+    from mpmx.contact.rigid import RigidBody
+    from mpmx.octree_model import _refine_around_bodies
+
+    centre, R = np.array([2.0, 2.0, 1.0]), 0.7
+    ball = trimesh.creation.icosphere(4, radius=R)
+    ball.apply_translation(centre)
+    ball.export(tmp_path / "ball.stl")
+    body = RigidBody.from_stl(tmp_path / "ball.stl")
+    base = Octree.uniform([0.0, 0.0, 0.0], [4, 4, 2], 1.0, 3)
+    plain = _refine_around_bodies(base, [body], 0.0)
+    graded = _refine_around_bodies(base, [body], 0.0, layers)
+    assert graded.is_balanced() and graded.num_leaves > plain.num_leaves
+    np.testing.assert_array_equal(_refine_around_bodies(base, [body], 0.0, 0).anchors, plain.anchors)
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(20000, 3))
+    t = rng.uniform(0.0, 0.9, size=len(v))
+    p = centre + (R + t[:, None] * rng.choice([-1.0, 1.0], size=(len(v), 1))) * v / np.linalg.norm(v, axis=1, keepdims=True)
+    inside = np.all((p > 1e-9) & (p < np.array([4.0, 4.0, 2.0]) - 1e-9), axis=1)
+    p, t = p[inside], t[inside]
+    size = graded.sizes()[graded.locate(p)]
+    fine = size <= 0.125 * (1 + 1e-9)
+    bound = (t + 1e-3) / (layers - np.sqrt(3) / 2 + 0.5)
+    assert np.all(fine | (size < bound)), np.max(size[~fine] / bound[~fine])
+    # the bound is nearly reached: the grading is not finer than it needs to be
+    assert np.max(size[~fine] / bound[~fine]) > 0.5

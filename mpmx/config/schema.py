@@ -312,8 +312,9 @@ SCHEMA: dict[str, Key] = {
                              "faces and edges; hanging nodes are constrained to the coarse "
                              "leaf's field. GIMPs start at `GIMPs per element` per leaf edge; "
                              "one that enters a leaf smaller than `GIMPs per element` times "
-                             "its width is split (never merged back). "
-                             "Serial only.", ("none", "uniform", "rigid body surface"), "none"),
+                             "its width is split (never merged back). Runs under `mpirun` "
+                             "(every rank builds the same tree).",
+                             ("none", "uniform", "rigid body surface"), "none"),
         "base element size": number("With `adaptivity`: edge length of the base (largest) "
                                     "octree cells, `dx refined` times a power of 2 (at most "
                                     "2^10); absent: `dx refined` (no coarse cells).", None,
@@ -321,6 +322,15 @@ SCHEMA: dict[str, Key] = {
         "refinement buffer": number("With `adaptivity` `rigid body surface`: leaves within this "
                                     "distance of a body's surface are refined to `dx refined` "
                                     "too (e.g. 2 x `dx refined`).", 0.0, unit="m", ge=0),
+        "refinement layers": integer("With `adaptivity` `rigid body surface`: a leaf within "
+                                     "this many of its own widths of a body's surface (beyond "
+                                     "`refinement buffer`) is split as well, so that each "
+                                     "coarser level starts about this many of its cells away "
+                                     "from the finer one: a graded mesh, its cells growing "
+                                     "with the distance from the body (0: the finest leaves "
+                                     "hug the surface and only the 2:1 balance grades the "
+                                     "rest; 1 or 2 take the coarse cells' stiffening away from "
+                                     "the contact, README).", 0, ge=0, le=8),
         **_xyz(lambda a: number(f"Minimum {a} corner of the mesh box.", 0.0, unit="m"),
                "domain origin"),
     }),
