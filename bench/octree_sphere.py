@@ -57,8 +57,10 @@ def hertz_force() -> float:
 
 #: the FEM reference (bench/sphere_fem_reference.py, 15 Dec 2026): Richardson's limit of the
 #: conforming Hencky FEM of this block with the exact sphere, levels 1, 2, 3 (8,232, 73,167 and
-#: 238,521 dofs: 32.6208, 32.0662, 31.9799 N; observed order 2.25; the finest 0.18 % off it)
-FEM_EXACT_SPHERE = 31.922
+#: 238,521 dofs: 32.6208, 32.0662, 31.9799 N; observed order 2.25; the finest 0.18 % off it),
+#: 31.922 N at kappa = 1.6e11 Pa/m, over 1 - 0.084 % for the penalty (``--penalty-check`` at
+#: level 2: 32.0662 N at kappa, 32.0905 N at 10 kappa)
+FEM_EXACT_SPHERE = 31.949
 #: the icosphere's facets against the exact sphere (``--facets``: the octree h/8 with 5, 6 and 7
 #: subdivisions, 33.9079, 34.3229, 34.4300 N, extrapolated at order 1.96 to 34.4672 N)
 FACET_FACTOR = 0.99581
