@@ -395,3 +395,38 @@ def add_corner_stiffness(active, row, N, K, slots, data):
                 for i in range(3):
                     for j in range(3):
                         data[slots[r, a, b, 3 * i + j]] += nab * K[c, i, j]
+
+
+@_njit
+def corner_positions(X, N, nodes, du, x):
+    """x[c] = X[c] + sum_a N[c, a] du[3 nodes[c, a] : +3]: the contact corners' current
+    positions (nc, 3) [m] from their start-of-step ``X`` (nc, 3), folded basis ``N`` (nc, w)
+    on free ``nodes`` (nc, w) and the free dofs ``du`` (3 f,) (the numpy twin:
+    :func:`mpmx.contact.penalty.narrow_phase`'s einsum)."""
+    for c in range(X.shape[0]):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for a in range(N.shape[1]):
+            na = N[c, a]
+            k = 3 * nodes[c, a]
+            s0 += na * du[k]
+            s1 += na * du[k + 1]
+            s2 += na * du[k + 2]
+        x[c, 0] = X[c, 0] + s0
+        x[c, 1] = X[c, 1] + s1
+        x[c, 2] = X[c, 2] + s2
+
+
+@_njit
+def add_corner_forces(nodes, N, force, f):
+    """f[3 nodes[c, a] + i] += N[c, a] force[c, i]: the contact corners' forces ``force``
+    (nc, 3) [N] spread on the dofs ``f`` (3 f,) with the folded basis ``N`` (nc, w) on free
+    ``nodes`` (nc, w) (the numpy twin: the bincount of
+    :meth:`mpmx.octree_system.OctreeStepSystem.evaluate` with ``compiled`` False)."""
+    for c in range(N.shape[0]):
+        for a in range(N.shape[1]):
+            na = N[c, a]
+            k = 3 * nodes[c, a]
+            for i in range(3):
+                f[k + i] += na * force[c, i]

@@ -444,3 +444,27 @@ def test_newton_matrix_with_corners_at_a_reflex_edge(tmp_path, monkeypatch):
     monkeypatch.setattr(SignedDistance, "curvature", lambda self: np.zeros((len(self.gap), 3, 3)))
     Kd = to_scipy(system.evaluate(du)[3]) @ direction
     assert np.linalg.norm((fd - Kd)[free]) / np.linalg.norm(Kd[free]) > 1e-3
+
+
+@pytest.mark.parametrize("name", ["cube", "sphere", "pile"])
+def test_compiled_signed_distance_matches_numpy_twin(name):
+    """features.signed_distance_kernel against the numpy code of features.signed_distance, at
+    points around faces, edges and vertices (inside and outside), on the surface itself (no
+    direction: the pseudo-normal) and away from it."""
+    from mpmx.contact.features import signed_distance
+
+    body = RigidBody.from_stl(MESHES / f"{name}.stl")
+    rng = np.random.default_rng(9)
+    lo, hi = body.bounds
+    p = np.concatenate([near_surface_points(body.surface, rng, 3000, 1e-2),
+                        rng.uniform(lo - 0.2 * (hi - lo), hi + 0.2 * (hi - lo), size=(500, 3))])
+    closest, tri, feature = body.closest_features(p)
+    p[:50] = closest[:50]  # on the surface
+    out = [signed_distance(p, closest, tri, feature, body.features, compiled=c) for c in (False, True)]
+    a, b = out
+    assert a.turning.sum() > 100 and (~a.turning).sum() > 100 and not a.turning[:50].any()
+    assert np.array_equal(a.turning, b.turning) and np.array_equal(a.edge, b.edge)
+    assert np.abs(a.gap - b.gap).max() <= 1e-15 * np.abs(p).max()
+    assert np.abs(a.normal - b.normal).max() <= 1e-15
+    assert np.array_equal(a.curvature(), np.where(a.turning[:, None, None], np.eye(3) - a.normal[:, :, None]
+                                                  * a.normal[:, None, :] - a.edge[:, :, None] * a.edge[:, None, :], 0.0))

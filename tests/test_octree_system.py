@@ -175,6 +175,32 @@ def test_compiled_contact_stiffness_matches_numpy_twin(setup):
     assert np.abs(out[1] - out[0]).max() < 1e-14 * np.abs(out[0]).max()
 
 
+def test_compiled_corner_positions_and_forces_match_numpy_twin(setup):
+    """octree_compiled.corner_positions and add_corner_forces (the contact corners' current
+    positions and the scatter of their forces, on nodes folded through T) against the numpy
+    gather and bincount of the system's numpy path; and the whole contact part of the
+    evaluation (f_ext, the contact state) on both paths."""
+    from mpmx import octree_compiled as oc
+
+    system = _system(setup, True)
+    c = system.corners
+    rng = np.random.default_rng(10)
+    du, force = 1e-3 * rng.normal(size=system.num_dofs), rng.normal(size=(c.size, 3))
+    x = np.empty((c.size, 3))
+    oc.corner_positions(c.X, np.ascontiguousarray(c.N), np.ascontiguousarray(c.nodes), du, x)
+    cd = system.dofs(c.nodes)
+    assert np.abs(x - (c.X + np.einsum("ca,cai->ci", c.N, du[cd]))).max() < 1e-15
+    f = np.zeros(system.num_dofs)
+    oc.add_corner_forces(np.ascontiguousarray(c.nodes), np.ascontiguousarray(c.N), force, f)
+    ref = np.bincount(cd.ravel(), minlength=system.num_dofs, weights=np.einsum("ca,ci->cai", c.N, force).ravel())
+    assert np.abs(f - ref).max() < 1e-14 * np.abs(ref).max()
+    out = [_system(setup, compiled).evaluate(du) for compiled in (False, True)]
+    (_, _, e0, _, _, c0), (_, _, e1, _, _, c1) = out
+    assert c0.active.sum() > 10 and np.array_equal(c0.active, c1.active)
+    assert np.abs(e1 - e0).max() < 1e-13 * np.abs(e0).max()
+    assert np.abs(c1.x - c0.x).max() < 1e-15 and np.abs(c1.stiffness - c0.stiffness).max() < 1e-12 * np.abs(c0.stiffness).max()
+
+
 def test_compiled_kernel_matches_numpy_twin(setup):
     rng = np.random.default_rng(6)
     out = []

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpmx.compiled import _njit
+
 FACE, VERTEX, EDGE = 0, 1, 4
 NUM_FEATURES = 7
 
@@ -146,21 +148,36 @@ class SignedDistance:
 
     def curvature(self) -> np.ndarray:
         """(n, 3, 3) B = g dn/dx = I - n n^T - t t^T where the normal turns (t = 0 at a vertex),
-        0 on faces and flat features (where dn/dx = 0)."""
-        n, t = self.normal, self.edge
-        B = np.eye(3) - n[:, :, None] * n[:, None, :] - t[:, :, None] * t[:, None, :]
-        return np.where(self.turning[:, None, None], B, 0.0)
+        0 on faces and flat features (where dn/dx = 0); made on the turning rows only."""
+        B = np.zeros((self.normal.shape[0], 3, 3))
+        k = np.flatnonzero(self.turning)
+        n, t = self.normal[k], self.edge[k]
+        B[k] = np.eye(3) - n[:, :, None] * n[:, None, :] - t[:, :, None] * t[:, None, :]
+        return B
 
 
 def signed_distance(points: np.ndarray, closest: np.ndarray, triangle: np.ndarray, feature: np.ndarray,
-                    surface: SurfaceFeatures) -> SignedDistance:
+                    surface: SurfaceFeatures, compiled: bool | None = None) -> SignedDistance:
     """Signed distance of ``points`` (n, 3) [m] with closest surface points ``closest`` (n, 3) in
     ``triangle`` (n,) at ``feature`` (n,).
 
     On a face or a flat feature the surface is locally the plane of the triangle: n is its face
     normal and g = (x - x_bar) . n. On an edge or a vertex, g = s |x - x_bar| and
     n = s (x - x_bar) / |x - x_bar|, the sign s = +1 outside from the feature's pseudo-normal psi;
-    where |x - x_bar| < NEAR_ZERO times the body size, n = psi and g = (x - x_bar) . psi."""
+    where |x - x_bar| < NEAR_ZERO times the body size, n = psi and g = (x - x_bar) . psi.
+    Compiled (:func:`signed_distance_kernel`) when numba is there, unless ``compiled`` is
+    False (this function's numpy code is its twin)."""
+    from mpmx import compiled as comp
+
+    if comp.AVAILABLE if compiled is None else compiled:
+        n = points.shape[0]
+        gap, normal, edge, turning = np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty(n, dtype=bool)
+        triangle, feature = np.asarray(triangle, dtype=np.int64), np.asarray(feature, dtype=np.int64)
+        signed_distance_kernel(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(closest, dtype=float),
+                               triangle, feature, surface.normals, surface.flat, surface.edges,
+                               NEAR_ZERO * surface.size, gap, normal, edge, turning)
+        return SignedDistance(closest=closest, gap=gap, normal=normal, triangle=triangle, feature=feature,
+                              edge=edge, turning=turning)
     r = points - closest
     d = np.linalg.norm(r, axis=1)
     psi = surface.normals[triangle, feature]
@@ -175,3 +192,34 @@ def signed_distance(points: np.ndarray, closest: np.ndarray, triangle: np.ndarra
     edge = np.where(on_edge[:, None], surface.edges[triangle, np.clip(feature - EDGE, 0, 2)], 0.0)
     return SignedDistance(closest=closest, gap=gap, normal=normal, triangle=triangle, feature=feature,
                           edge=edge, turning=turning)
+
+
+@_njit
+def signed_distance_kernel(points, closest, triangle, feature, normals, flat, edges, near, gap, normal,
+                           edge, turning):
+    """:func:`signed_distance` point by point (its numpy code is the twin): ``points`` and
+    ``closest`` (n, 3) [m], ``triangle`` and ``feature`` (n,), the surface's ``normals``
+    (nf, 7, 3), ``flat`` (nf, 7) and ``edges`` (nf, 3, 3), ``near`` = NEAR_ZERO times its size
+    [m]; writes ``gap`` (n,), ``normal`` (n, 3), ``edge`` (n, 3) and ``turning`` (n,)."""
+    for q in range(points.shape[0]):
+        f, k = triangle[q], feature[q]
+        r0 = points[q, 0] - closest[q, 0]
+        r1 = points[q, 1] - closest[q, 1]
+        r2 = points[q, 2] - closest[q, 2]
+        d = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        plane = flat[f, k]
+        turn = not plane and not d <= near
+        turning[q] = turn
+        edge[q, 0] = edge[q, 1] = edge[q, 2] = 0.0
+        if turn:
+            s = -1.0 if r0 * normals[f, k, 0] + r1 * normals[f, k, 1] + r2 * normals[f, k, 2] < 0.0 else 1.0
+            normal[q, 0], normal[q, 1], normal[q, 2] = s / d * r0, s / d * r1, s / d * r2
+            gap[q] = s * d
+            if k >= EDGE:
+                for i in range(3):
+                    edge[q, i] = edges[f, k - EDGE, i]
+            continue
+        j = FACE if plane else k
+        n0, n1, n2 = normals[f, j, 0], normals[f, j, 1], normals[f, j, 2]
+        normal[q, 0], normal[q, 1], normal[q, 2] = n0, n1, n2
+        gap[q] = r0 * n0 + r1 * n1 + r2 * n2

@@ -275,6 +275,8 @@ def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, bodies: list,
 def _signed_distances(x: np.ndarray, body: np.ndarray, bodies: list) -> SignedDistance:
     """The signed distance of each of ``x`` (nc, 3) to its body ``bodies[body[c]]``."""
     nc = x.shape[0]
+    if len(bodies) == 1:  # every corner against the one body: its arrays as they come
+        return bodies[0].signed_distance(x)
     out = SignedDistance(closest=np.empty((nc, 3)), gap=np.empty(nc), normal=np.empty((nc, 3)),
                          triangle=np.empty(nc, dtype=np.int64), feature=np.empty(nc, dtype=np.int64),
                          edge=np.empty((nc, 3)), turning=np.empty(nc, dtype=bool))
