@@ -23,7 +23,11 @@ is not converged there: README).
 ``--cost``: the per-GIMP cost of a load step on the octree path against the compiled uniform
 path (issue 14's target: at most 1.5x): the step setup and one Newton evaluation (residual and
 tangent) per GIMP, on the same uniform mesh (``adaptivity`` `uniform` against `none`) and on
-refined octrees, and the cost of a step of k = 1, 5 and the run's evaluations per increment.
+refined octrees, and the cost of a step of k = 1, 5 and the run's evaluations per increment;
+then the contact work per contact corner (the refined octrees hold several corners per GIMP,
+the uniform meshes a tenth of one) and the rest of the evaluation per GIMP, against the uniform
+path's; and the compiled uniform path at h (4096 GIMPs, about the refined octrees' size: the
+fixed cost of a step weighs more per GIMP on a small mesh).
 Each case runs in its own process, N (default 5) rounds in turn; the table has the medians, and
 the ratios are the medians over the rounds of the ratio within a round (the load of a shared
 machine changes from one minute to the next).
@@ -164,15 +168,23 @@ def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, r
     system = setup.system
     du = np.zeros(system.num_dofs)
     system.evaluate(du)[3].destroy()  # warm (JIT, caches)
-    t_eval = []
+    t_eval, t_contact = [], []
     for _ in range(repeat):
+        model.timer.reset()
         t0 = time.perf_counter()
         K = system.evaluate(du)[3]
         t_eval.append(time.perf_counter() - t0)
+        t_contact.append(model.timer.totals.get("contact", 0.0))
         K.destroy()
     n = model.state.size
+    corners = system.corners.size if system.corners is not None else 0
     out = {"gimps": n, "dofs": system.num_dofs, "setup_us": 1e6 * float(np.median(t_setup)) / n,
-           "eval_us": 1e6 * float(np.median(t_eval)) / n, "phases": phases}
+           "eval_us": 1e6 * float(np.median(t_eval)) / n, "phases": phases, "corners": corners,
+           # the evaluation's contact phase (narrow phase, corner forces and stiffness) per corner
+           "contact_us_corner": 1e6 * float(np.median(t_contact)) / max(corners, 1),
+           "eval_rest_us": 1e6 * float(np.median(np.subtract(t_eval, t_contact))) / n,
+           # the setup's contact phase (broad phase, the corners' cells and basis) per corner
+           "setup_contact_us_corner": phases.get("contact", 0.0) * n / max(corners, 1)}
     if count_iterations:
         result = mpmx.run(cfg, output_dir=folder / "out", quiet=True)
         out["evals_per_step"] = float(np.mean([len(r.errors) for r in result.increments]))
@@ -180,8 +192,10 @@ def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, r
     return out
 
 
-#: the --cost rows: label -> (adaptivity, h, base); the first is the reference (compiled uniform)
+#: the --cost rows: label -> (adaptivity, h, base); the first is the reference (compiled uniform);
+#: "uniform h" (4096 GIMPs) is the compiled uniform path at about the refined octrees' size
 COST_CASES = {"uniform h/2": ("none", H / 2, None),
+              "uniform h": ("none", H, None),
               "uniform h/2 as an octree": ("uniform", H / 2, None),
               "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H),
               "octree h/16 (base 2h)": ("rigid body surface", H / 16, 2 * H)}
@@ -226,6 +240,38 @@ def cost_table(folder: Path, rounds: int = 5) -> None:
         path = "compiled uniform" if COST_CASES[label][0] == "none" else "octree"
         print(f"| {label} | {path} | {c['gimps']} | {c['dofs']} | {c['setup_us']:.2f} | {c['eval_us']:.2f} | "
               f"{k_run:.2f} | " + " | ".join(cells) + " |")
+    contact_table(runs, med)
+
+
+def contact_table(runs: dict, med: dict) -> None:
+    """Prints the contact work per corner: the corners per GIMP, the evaluation's contact phase
+    per corner and the rest of the evaluation per GIMP, each with the median over the rounds of
+    its ratio to the compiled uniform h/2 path in the same round (is the octree path slower per
+    unit of work, or has it more contact work per GIMP?), and the setup's contact phase per
+    corner."""
+    ref_runs = runs.get("uniform h/2", [])
+
+    def ratio(label, key):
+        pairs = [(a[key], b[key]) for a, b in zip(runs[label], ref_runs) if key in a and key in b]
+        return float(np.median([a / b for a, b in pairs])) if pairs else float("nan")
+
+    print("\ncontact per corner (evaluation: the contact phase of one evaluation, narrow phase, corner "
+          "forces and stiffness; rest: the evaluation without it; setup: the step setup's contact phase, "
+          "broad phase and the corners' cells and basis; medians of the rounds, ratios to uniform h/2 "
+          "in the same round)\n")
+    print("| mesh | corners | corners / GIMP | contact, evaluation [µs/corner] | rest of the evaluation "
+          "[µs/GIMP] | contact, setup [µs/corner] |")
+    print("|---|---|---|---|---|---|")
+    for label, c in med.items():
+        rs = runs[label]
+        if "contact_us_corner" not in rs[0]:
+            continue
+        m = {k: float(np.median([r[k] for r in rs])) for k in ("contact_us_corner", "eval_rest_us",
+                                                               "setup_contact_us_corner")}
+        print(f"| {label} | {c['corners']} | {c['corners'] / c['gimps']:.3f} | "
+              f"{m['contact_us_corner']:.3f} ({ratio(label, 'contact_us_corner'):.2f}x) | "
+              f"{m['eval_rest_us']:.2f} ({ratio(label, 'eval_rest_us'):.2f}x) | "
+              f"{m['setup_contact_us_corner']:.3f} ({ratio(label, 'setup_contact_us_corner'):.2f}x) |")
 
 
 def main() -> None:

@@ -28,13 +28,12 @@ def leaf_weights(mesh: OctreeMesh, points: np.ndarray, compiled: bool | None = N
     xi = (points - (tree.origin + tree.anchors[leaf] * tree.h)) / size[:, None]
     if octree_compiled.AVAILABLE if compiled is None else compiled:
         T = mesh.T
-        args = (np.ascontiguousarray(xi), leaf, np.ascontiguousarray(mesh.conn, dtype=np.int64),
-                T.indptr.astype(np.int64), T.indices.astype(np.int64), T.data.astype(float),
-                8 * max(int(np.diff(T.indptr).max()), 1))
-        w = octree_compiled.corner_weights(*args, np.empty((len(leaf), 0), dtype=np.int64), np.empty((len(leaf), 0)))
-        nodes, N = np.empty((len(leaf), w), dtype=np.int64), np.empty((len(leaf), w))
-        octree_compiled.corner_weights(*args, nodes, N)
-        return leaf, nodes, N
+        width = 8 * max(int(np.diff(T.indptr).max()), 1)  # a bound of the free nodes per point
+        nodes, N = np.empty((len(leaf), width), dtype=np.int64), np.empty((len(leaf), width))
+        w = octree_compiled.corner_weights(np.ascontiguousarray(xi), leaf, np.ascontiguousarray(mesh.conn, dtype=np.int64),
+                                           T.indptr.astype(np.int64), T.indices.astype(np.int64), T.data.astype(float),
+                                           width, nodes, N)  # one pass, padded to the bound: cut to w
+        return leaf, np.ascontiguousarray(nodes[:, :w]), np.ascontiguousarray(N[:, :w])
     N8 = np.prod(np.where(CORNERS[None] == 1, xi[:, None, :], 1.0 - xi[:, None, :]), axis=2)
     nodes, N = mesh.reduce_padded(mesh.conn[leaf], N8[:, :, None], compiled=False)
     return leaf, nodes, N[:, :, 0]

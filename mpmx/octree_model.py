@@ -32,7 +32,7 @@ import numpy as np
 
 from mpmx.errors import StepFailure, collective
 from mpmx.grid import StructuredGrid
-from mpmx.octree import Octree, split_to_leaves
+from mpmx.octree import CORNERS, Octree, split_to_leaves
 from mpmx.octree_parallel import GimpSlabs, localise, owned, summed
 from mpmx.octree_loads import corners_on_leaves, point_loads
 from mpmx.octree_system import OctreeMesh, OctreeStepSystem, ghost_face_entries, leaf_basis
@@ -120,8 +120,8 @@ def _refine_around_bodies(tree: Octree, bodies: list, buffer: float) -> Octree:
     within ``buffer`` [m] of it: the closest surface point to the leaf centre lies in the leaf
     box grown by ``buffer`` (max norm), or the signed distance changes sign between the leaf's
     corners and centre. Then 2:1 balance. A leaf found clear stays clear in the next rounds:
-    only the new (split) leaves are tested again."""
-    corners = np.array([[i, j, k] for k in (0, 1) for j in (0, 1) for i in (0, 1)], dtype=float)
+    only the new (split) leaves are tested again. The corners are measured only for the leaves
+    whose centre lies within half a diagonal of the surface (:func:`_leaf_hits`)."""
     missed = np.zeros(0, dtype=np.int64)  # keys of the leaves tested and not hit: they stay so
     while True:
         coarse = np.flatnonzero(tree.levels < tree.max_level)
@@ -130,24 +130,35 @@ def _refine_around_bodies(tree: Octree, bodies: list, buffer: float) -> Octree:
         coarse, keys = coarse[new], keys[new]
         if coarse.size == 0 or not bodies:
             return tree.balance()
-        size = tree.sizes()[coarse]
-        c = tree.centres()[coarse]
-        lo = tree.origin + tree.anchors[coarse] * tree.h
         hit = np.zeros(coarse.size, dtype=bool)
-        pts = (lo[:, None, :] + corners[None] * size[:, None, None]).reshape(-1, 3)
         for body in bodies:
-            sd = body.signed_distance(np.concatenate([c, pts]))  # one query: centres, then corners
-            near = np.max(np.abs(sd.closest[:coarse.size] - c), axis=1) <= 0.5 * size * (1.0 + 1e-9) + buffer
-            gap, g = sd.gap[:coarse.size], sd.gap[coarse.size:].reshape(-1, 8)
-            crossing = (np.min(g, axis=1) < 0.0) & (np.max(g, axis=1) > 0.0) \
-                | (np.sign(gap)[:, None] * g < 0.0).any(axis=1)
-            hit |= near | crossing
+            hit |= _leaf_hits(tree, coarse, body, buffer)
         missed = np.concatenate([missed, keys[~hit]])
         if not hit.any():
             return tree.balance()
         mask = np.zeros(tree.num_leaves, dtype=bool)
         mask[coarse[hit]] = True
         tree = tree.refine(mask)
+
+
+def _leaf_hits(tree: Octree, leaves: np.ndarray, body, buffer: float) -> np.ndarray:
+    """(k,) bool: the surface of ``body`` passes through the ``leaves`` (k,) or lies within
+    ``buffer`` [m] of them (:func:`_refine_around_bodies`). The signed distance g is
+    1-Lipschitz: a leaf whose centre is farther than half its diagonal from the surface
+    (|g| > sqrt(3) s / 2) has the centre's sign at all its corners (no crossing), so only the
+    others' corners are measured."""
+    size = tree.sizes()[leaves]
+    c = tree.centres()[leaves]
+    sd = body.signed_distance(c)
+    hit = np.max(np.abs(sd.closest - c), axis=1) <= 0.5 * size * (1.0 + 1e-9) + buffer
+    close = np.flatnonzero(np.abs(sd.gap) <= 0.5 * np.sqrt(3.0) * size * (1.0 + 1e-6))
+    if close.size:
+        lo = tree.origin + tree.anchors[leaves[close]] * tree.h
+        pts = (lo[:, None, :] + CORNERS[None].astype(float) * size[close, None, None]).reshape(-1, 3)
+        g = body.signed_distance(pts).gap.reshape(-1, 8)
+        hit[close] |= (np.min(g, axis=1) < 0.0) & (np.max(g, axis=1) > 0.0) \
+            | (np.sign(sd.gap[close])[:, None] * g < 0.0).any(axis=1)
+    return hit
 
 
 def _refine_partial(tree: Octree, lo: np.ndarray, hi: np.ndarray) -> Octree:
