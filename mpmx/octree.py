@@ -292,7 +292,7 @@ _SAMPLES = np.array(list(product((-1.0, 0.0, 1.0), repeat=3)))
 
 
 def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: int = 1,
-                    comm=None) -> GimpState:
+                    comm=None, compiled: bool | None = None) -> GimpState:
     """Split the GIMPs that overlap a leaf smaller than ``per_cell`` times their initial domain
     (a GIMP entering refined cells) in half, axis by axis, until each initial domain is at most
     that leaf over ``per_cell`` wide, so that refined leaves hold ``per_cell``^3 GIMPs as the
@@ -307,15 +307,14 @@ def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: in
     New global ids count up from ``first_gid``, in each round in the order of the parents'
     global ids. With ``comm`` (each rank holding a part of the GIMPs) the rounds' axes and the
     new ids are agreed over the ranks (collective), so that the GIMPs split, and their ids, are
-    those of the serial run whatever the rank count."""
+    those of the serial run whatever the rank count. ``compiled`` (default: when numba is
+    there): the samples are located by :func:`mpmx.octree_compiled.locate_samples`."""
     while True:
         wide = np.zeros((state.size, 3), dtype=bool)
         # only a GIMP born wider than the finest leaf over per_cell can need a split
         cand = np.flatnonzero(np.any(2.0 * state.l0 > tree.h / per_cell * (1.0 + 1e-9), axis=1))
         if cand.size:
-            # a 3 x 3 x 3 sample of the domain (corners pulled in by round-off: stay inside it)
-            pts = state.x[cand, None, :] + state.l[cand, None, :] * (_SAMPLES[None] * (1.0 - 1e-9))
-            leaf = tree.locate(pts.reshape(-1, 3)).reshape(cand.size, -1)
+            leaf = _sample_leaves(tree, state.x, state.l, cand, compiled)
             smallest = np.where(leaf >= 0, tree.sizes()[np.maximum(leaf, 0)], np.inf).min(axis=1)
             wide[cand] = 2.0 * state.l0[cand] > smallest[:, None] / per_cell * (1.0 + 1e-9)  # (N, 3)
         counts = wide.sum(axis=0)
@@ -327,6 +326,25 @@ def split_to_leaves(tree: Octree, state: GimpState, first_gid: int, per_cell: in
         which = wide[:, axis]
         state = halve(state, which, axis, first_gid, _new_gids(state.gid[which], first_gid, comm))
         first_gid += int(counts[axis])
+
+
+def _sample_leaves(tree: Octree, x: np.ndarray, l: np.ndarray, cand: np.ndarray,
+                   compiled: bool | None = None) -> np.ndarray:
+    """(k, 27) the leaf holding each point of a 3 x 3 x 3 sample of the boxes ``cand`` (k,) of
+    ``x`` +/- ``l`` (N, 3) [m] (corners pulled in by round-off: they stay inside), -1 outside
+    the domain (:func:`mpmx.octree_compiled.locate_samples`, or this function's numpy code)."""
+    from mpmx import octree_compiled
+
+    offsets = _SAMPLES * (1.0 - 1e-9)
+    if octree_compiled.AVAILABLE if compiled is None else compiled:
+        leaf = np.empty((cand.size, len(offsets)), dtype=np.int64)
+        order, sorted_keys, present = tree._lookup()
+        octree_compiled.locate_samples(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(l, dtype=float),
+                                       cand.astype(np.int64), offsets, tree.origin, float(tree.h), tree.n,
+                                       tree.max_level, sorted_keys, order, present, tree.anchors, tree.levels, leaf)
+        return leaf
+    pts = x[cand, None, :] + l[cand, None, :] * offsets[None]
+    return tree.locate(pts.reshape(-1, 3), compiled=False).reshape(cand.size, -1)
 
 
 def _new_gids(parents: np.ndarray, first_gid: int, comm=None) -> np.ndarray:

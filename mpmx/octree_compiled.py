@@ -233,6 +233,23 @@ def locate_corners(x, l, origin, h, n, max_level, sorted_keys, order, present, a
 
 
 @_njit
+def locate_samples(x, l, cand, offsets, origin, h, n, max_level, sorted_keys, order, present, anchors, levels,
+                   out):
+    """:func:`locate_cells` of the points x[q] + l[q] * offsets[j] (``offsets`` (S, 3), in
+    units of the half-widths) of the boxes ``cand`` (k,) of ``x``, ``l`` (N, 3), into ``out``
+    (k, S); the arithmetic of :func:`mpmx.octree.split_to_leaves` and
+    :meth:`mpmx.octree.Octree.locate` (the numpy twin)."""
+    ns = offsets.shape[0]
+    cells = np.empty((ns, 3), dtype=np.int64)
+    for t in range(cand.shape[0]):
+        q = cand[t]
+        for j in range(ns):
+            for d in range(3):
+                cells[j, d] = np.int64(np.floor((x[q, d] + l[q, d] * offsets[j, d] - origin[d]) / h))
+        locate_cells(cells, n, max_level, sorted_keys, order, present, anchors, levels, out[t])
+
+
+@_njit
 def distinct_rows(col, first, gimps, s):
     """The distinct stencils among the rows ``col[first[g]:first[g] + s]`` of the GIMPs
     ``gimps`` (m,), by a hash table on the rows' contents: (m,) the distinct row of each, in

@@ -256,6 +256,24 @@ def test_split_goes_down_to_leaf_over_gimps_per_element_and_spares_stretched_gim
     assert np.unique(out.gid).size == out.size
 
 
+def test_compiled_sample_location_matches_numpy_twin(setup):
+    """octree_compiled.locate_samples (the 3 x 3 x 3 sample of the GIMP boxes that decides the
+    splits) against the numpy twin, on the graded tree with boxes off the lattice, some
+    reaching out of the domain; and the splits of the two paths agree."""
+    from mpmx.octree import _sample_leaves
+
+    tree, mesh, st, *_ = setup
+    rng = np.random.default_rng(11)
+    x = st.x + rng.uniform(-0.05, 0.05, st.x.shape)
+    l = st.l * rng.uniform(0.5, 1.5, st.l.shape)
+    cand = np.flatnonzero(rng.random(st.size) < 0.7)
+    a, b = (_sample_leaves(tree, x, l, cand, compiled=c) for c in (False, True))
+    assert np.array_equal(a, b) and (a < 0).any() and np.unique(a[a >= 0]).size > 10
+    coarse = fill_block([0.0, 0.0, 0.0], [0.8, 0.8, 0.8], 0.4, 2)
+    s0, s1 = (split_to_leaves(tree, coarse.copy(), coarse.size, 2, compiled=c) for c in (False, True))
+    assert s0.size > coarse.size and np.array_equal(s0.gid, s1.gid) and np.array_equal(s0.x, s1.x)
+
+
 def test_a_gimp_born_in_a_base_cell_is_split_in_a_leaf_of_its_size():
     """GIMPs born 0.2 m wide in 0.4 m base cells (2 per edge) whose cells are refined to 0.2 m
     leaves are split to 0.1 m (2 per leaf edge), though they are no wider than the leaf: left
