@@ -395,7 +395,7 @@ def corner_weights(xi, leaf, conn, indptr, indices, data, width, nodes, N):
 def add_corner_stiffness(active, row, N, K, slots, data):
     """data[slots[row[c], a, b, k]] += N[c, a] N[c, b] K[c, k] for the corners ``active``: the
     contact corners' stiffness N N^T (x) K_c on the AIJ values ``data`` (the numpy twin:
-    :meth:`mpmx.octree_system.OctreeStepSystem._contact_data` with ``compiled`` False);
+    :meth:`mpmx.octree_loads.LeafCorners.stiffness` with ``compiled`` False);
     ``row`` (nc,) the row of each corner's leaf in ``slots`` (L, w, w, 9), ``K`` (nc, 3, 3)."""
     w = N.shape[1]
     for t in range(active.shape[0]):
@@ -440,7 +440,7 @@ def add_corner_forces(nodes, N, force, f):
     """f[3 nodes[c, a] + i] += N[c, a] force[c, i]: the contact corners' forces ``force``
     (nc, 3) [N] spread on the dofs ``f`` (3 f,) with the folded basis ``N`` (nc, w) on free
     ``nodes`` (nc, w) (the numpy twin: the bincount of
-    :meth:`mpmx.octree_system.OctreeStepSystem.evaluate` with ``compiled`` False)."""
+    :meth:`mpmx.octree_loads.LeafCorners.evaluate` with ``compiled`` False)."""
     for c in range(N.shape[0]):
         for a in range(N.shape[1]):
             na = N[c, a]

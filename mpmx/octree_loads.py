@@ -1,11 +1,12 @@
 """Forces at points on the octree's leaves: the contact corners' basis and a traction's point
 loads, each point's Q1 weights in the leaf holding it folded through the hanging-node
-constraints T (u = T u_hat) onto free nodes."""
+constraints T (u = T u_hat) onto free nodes; the contact corners' part of an evaluation of
+:class:`mpmx.octree_system.OctreeStepSystem` (:class:`LeafCorners`)."""
 from __future__ import annotations
 
 import numpy as np
 
-from mpmx.contact.penalty import ContactCorners
+from mpmx.contact.penalty import ContactCorners, corner_contact, narrow_phase
 from mpmx.errors import StepFailure
 from mpmx.octree import CORNERS
 from mpmx.octree_system import OctreeMesh
@@ -63,3 +64,84 @@ def point_loads(mesh: OctreeMesh, touched: np.ndarray, x: np.ndarray, f: np.ndar
     w = np.where(touched[pos] == nodes, N, 0.0)
     dofs = 3 * pos[:, :, None] + np.arange(3)
     return np.bincount(dofs.ravel(), weights=(w[:, :, None] * f[:, None, :]).ravel(), minlength=out.size)
+
+
+class LeafCorners:
+    """The contact corners of a step on the leaves (``corners``, :func:`corners_on_leaves`,
+    localised) and what each Newton evaluation of the step reuses: their free nodes and weights
+    as contiguous arrays, the leaves holding them and their AIJ slots (``slots(rows, cols)``:
+    :meth:`mpmx.octree_system.OctreeStepSystem.slots`). ``num_dofs``: the system's dofs.
+    ``compiled`` (default: when numba is there): the kernels of :mod:`mpmx.octree_compiled`,
+    else their numpy twins."""
+
+    def __init__(self, corners: ContactCorners, slots, num_dofs: int, compiled: bool | None = None):
+        from mpmx import octree_compiled
+
+        self.corners, self._slots, self.num_dofs = corners, slots, num_dofs
+        self.compiled = octree_compiled.AVAILABLE and compiled is not False
+        self._arrays = self._leaf_slots = None
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The corners' free nodes (nc, w) int64 and weights (nc, w), contiguous (made once)."""
+        if self._arrays is None:
+            c = self.corners
+            self._arrays = (np.ascontiguousarray(c.nodes, dtype=np.int64), np.ascontiguousarray(c.N, dtype=float))
+        return self._arrays
+
+    def leaf_slots(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(L,) the leaves holding contact corners, sorted, (L, w, w, 9) the AIJ slots of their
+        folded nodes' blocks and (nc,) each corner's row in them (made once)."""
+        if self._leaf_slots is None:
+            leaves, first, row = np.unique(self.corners.cell, return_index=True, return_inverse=True)
+            nodes = self.corners.nodes[first]
+            self._leaf_slots = (leaves, self._slots(nodes[:, :, None], nodes[:, None, :]), row.astype(np.int64))
+        return self._leaf_slots
+
+    def evaluate(self, du: np.ndarray, bodies: list, f_ext: np.ndarray, data: np.ndarray | None):
+        """The contact state of the corners at the free dofs ``du`` (3 f,) against ``bodies``;
+        their forces [N] added to ``f_ext`` (3 f,) and (``data`` not None) their stiffness to
+        the AIJ values ``data``. Compiled corner positions and force scatter
+        (:func:`mpmx.octree_compiled.corner_positions`, :func:`~mpmx.octree_compiled.
+        add_corner_forces`), or the numpy gather and bincount."""
+        from mpmx import octree_compiled
+
+        c = self.corners
+        predictor = not np.any(du)
+        if self.compiled:
+            nodes, N = self.arrays()
+            x = np.empty((c.size, 3))
+            octree_compiled.corner_positions(np.ascontiguousarray(c.X, dtype=float), N, nodes,
+                                             np.ascontiguousarray(du, dtype=float), x)
+            contact = corner_contact(c, x, bodies, predictor)
+            octree_compiled.add_corner_forces(nodes, N, np.ascontiguousarray(contact.force), f_ext)
+        else:
+            cd = 3 * np.asarray(c.nodes, dtype=np.int64)[..., None] + np.arange(3)
+            contact = narrow_phase(c, du[cd], bodies, predictor=predictor)
+            f_ext += np.bincount(cd.ravel(), minlength=self.num_dofs,
+                                 weights=np.einsum("ca,ci->cai", c.N, contact.force).ravel())
+        if data is not None:
+            self.stiffness(contact, data)
+        return contact
+
+    def stiffness(self, contact, data: np.ndarray) -> None:
+        """The penetrating corners' stiffness N N^T (x) K_c on the AIJ values ``data``: corner by
+        corner (:func:`mpmx.octree_compiled.add_corner_stiffness`), or summed per leaf (the
+        corners of a leaf share its folded nodes) before the scatter (numpy)."""
+        from mpmx import octree_compiled
+
+        act = np.flatnonzero(contact.active)
+        if act.size == 0:
+            return
+        leaves, slots, row = self.leaf_slots()
+        if self.compiled:
+            octree_compiled.add_corner_stiffness(act, row, self.arrays()[1], np.ascontiguousarray(contact.stiffness),
+                                                 slots, data)
+            return
+        cell = self.corners.cell[act]
+        order = np.argsort(cell, kind="stable")
+        act, cell = act[order], cell[order]
+        N = self.corners.N[act]
+        Ke = N[:, :, None, None] * N[:, None, :, None] * contact.stiffness[act].reshape(-1, 1, 1, 9)
+        starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+        s = slots[np.searchsorted(leaves, cell[starts])]
+        data += np.bincount(s.ravel(), weights=np.add.reduceat(Ke, starts, axis=0).ravel(), minlength=data.size)

@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mpmx.assembly import TrialState, material_update
-from mpmx.contact.penalty import ContactCorners, corner_contact, narrow_phase
+from mpmx.contact.penalty import ContactCorners
 from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid
 from mpmx.octree import Octree, clipped_boxes, gimp_basis
@@ -287,8 +287,7 @@ class OctreeStepSystem:
         self.local_block = np.concatenate([g.stencils.ravel() for g in basis.groups] or
                                           [np.zeros(0, dtype=np.int64)]).astype(np.int64)
         self._use_compiled = compiled
-        self._leaf_slots = None  # (leaves holding corners, their AIJ slots, rows), :meth:`_corner_leaf_slots`
-        self._corner_nw = None  # the corners' (nodes, N), contiguous: :meth:`_corner_arrays`
+        self._leaf_corners = None  # :attr:`leaf_corners`
         with self.timer("pattern"):
             self._build_pattern()
         self.f_body = np.zeros(self.num_dofs)
@@ -407,72 +406,25 @@ class OctreeStepSystem:
         K = self.matrix(data) if tangent else None
         return f_int - f_ext, f_int, f_ext, K, trial, contact
 
+    @property
+    def leaf_corners(self):
+        """The step's contact corners with what each evaluation reuses
+        (:class:`mpmx.octree_loads.LeafCorners`, made on the first use)."""
+        if self._leaf_corners is None:
+            from mpmx.octree_loads import LeafCorners
+
+            self._leaf_corners = LeafCorners(self.corners, self.slots, self.num_dofs, self._use_compiled)
+        return self._leaf_corners
+
     def _contact(self, du: np.ndarray, f_ext: np.ndarray, data: np.ndarray | None):
         """The corners' contact state at ``du``, their forces added to ``f_ext`` and (``data``
-        not None) their stiffness to ``data``. Compiled corner positions and force scatter
-        (:func:`mpmx.octree_compiled.corner_positions`, :func:`~mpmx.octree_compiled.
-        add_corner_forces`) unless the system's ``compiled`` is False (the numpy twins)."""
-        from mpmx import octree_compiled
-
-        c = self.corners
-        predictor = not np.any(du)
-        if octree_compiled.AVAILABLE and self._use_compiled is not False:
-            nodes, N = self._corner_arrays()
-            x = np.empty((c.size, 3))
-            octree_compiled.corner_positions(np.ascontiguousarray(c.X, dtype=float), N, nodes,
-                                             np.ascontiguousarray(du, dtype=float), x)
-            contact = corner_contact(c, x, self.bodies, predictor)
-            octree_compiled.add_corner_forces(nodes, N, np.ascontiguousarray(contact.force), f_ext)
-        else:
-            cd = self.dofs(c.nodes)
-            contact = narrow_phase(c, du[cd], self.bodies, predictor=predictor)
-            f_ext += np.bincount(cd.ravel(), minlength=self.num_dofs,
-                                 weights=np.einsum("ca,ci->cai", c.N, contact.force).ravel())
-        if data is not None:
-            self._contact_data(contact, data)
-        return contact
-
-    def _corner_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """The corners' free nodes (nc, w) int64 and weights (nc, w), contiguous (once a step)."""
-        if self._corner_nw is None:
-            c = self.corners
-            self._corner_nw = (np.ascontiguousarray(c.nodes, dtype=np.int64), np.ascontiguousarray(c.N, dtype=float))
-        return self._corner_nw
+        not None) their stiffness to ``data`` (:meth:`LeafCorners.evaluate`)."""
+        return self.leaf_corners.evaluate(du, self.bodies, f_ext, data)
 
     def _contact_data(self, contact, data: np.ndarray) -> None:
-        """The penetrating corners' stiffness N N^T (x) K_c, summed per leaf (the corners of a
-        leaf share its folded nodes) before the scatter; the leaves' AIJ slots are found once
-        per step (:meth:`_corner_leaf_slots`). Compiled (:func:`mpmx.octree_compiled.
-        add_corner_stiffness`, corner by corner) unless the system's ``compiled`` is False."""
-        from mpmx import octree_compiled
-
-        act = np.flatnonzero(contact.active)
-        if act.size == 0:
-            return
-        leaves, slots, row = self._corner_leaf_slots()
-        if octree_compiled.AVAILABLE and self._use_compiled is not False:
-            octree_compiled.add_corner_stiffness(act, row, self._corner_arrays()[1],
-                                                 np.ascontiguousarray(contact.stiffness), slots, data)
-            return
-        cell = self.corners.cell[act]
-        order = np.argsort(cell, kind="stable")
-        act, cell = act[order], cell[order]
-        N = self.corners.N[act]
-        Ke = N[:, :, None, None] * N[:, None, :, None] * contact.stiffness[act].reshape(-1, 1, 1, 9)
-        starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
-        s = slots[np.searchsorted(leaves, cell[starts])]
-        data += np.bincount(s.ravel(), weights=np.add.reduceat(Ke, starts, axis=0).ravel(),
-                            minlength=data.size)
-
-    def _corner_leaf_slots(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(L,) the leaves holding contact corners, sorted, (L, w, w, 9) the AIJ slots of their
-        folded nodes' blocks and (nc,) each corner's row in them (made on the first call of
-        the step)."""
-        if self._leaf_slots is None:
-            leaves, first, row = np.unique(self.corners.cell, return_index=True, return_inverse=True)
-            nodes = self.corners.nodes[first]
-            self._leaf_slots = (leaves, self.slots(nodes[:, :, None], nodes[:, None, :]), row.astype(np.int64))
-        return self._leaf_slots
+        """The penetrating corners' stiffness on the AIJ values ``data``
+        (:meth:`mpmx.octree_loads.LeafCorners.stiffness`)."""
+        self.leaf_corners.stiffness(contact, data)
 
     def _gimps_compiled(self, du, trial, f_int, data) -> None:
         from mpmx.compiled import hencky_group
