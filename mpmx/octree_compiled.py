@@ -2,8 +2,11 @@
 (``tests/test_octree_system.py`` checks them against each other): the GIMP basis on the leaves
 (:func:`mpmx.octree.gimp_basis`) and its reduction through T
 (:meth:`mpmx.octree_system.OctreeMesh.reduce`), fused in :func:`folded_pieces`; the point
-location (:meth:`mpmx.octree.Octree.locate_lattice`); the stencil grouping and the contact
-corners' weights. The block pattern and AIJ layout of the Newton matrix are in
+location (:meth:`mpmx.octree.Octree.locate_lattice`) and the split test's samples
+(:func:`mpmx.octree.split_to_leaves`); the stencil grouping; the contact corners' weights,
+their positions and the scatter of their forces in each evaluation
+(:class:`mpmx.octree_loads.LeafCorners`). The block pattern and AIJ layout of the Newton
+matrix are in
 :mod:`mpmx.octree_pattern`."""
 from __future__ import annotations
 
