@@ -6,8 +6,7 @@ location (:meth:`mpmx.octree.Octree.locate_lattice`) and the split test's sample
 (:func:`mpmx.octree.split_to_leaves`); the stencil grouping; the contact corners' weights,
 their positions and the scatter of their forces in each evaluation
 (:class:`mpmx.octree_loads.LeafCorners`). The block pattern and AIJ layout of the Newton
-matrix are in
-:mod:`mpmx.octree_pattern`."""
+matrix are in :mod:`mpmx.octree_pattern`."""
 from __future__ import annotations
 
 import numpy as np
