@@ -2,9 +2,11 @@
 (``tests/test_octree_system.py`` checks them against each other): the GIMP basis on the leaves
 (:func:`mpmx.octree.gimp_basis`) and its reduction through T
 (:meth:`mpmx.octree_system.OctreeMesh.reduce`), fused in :func:`folded_pieces`; the point
-location (:meth:`mpmx.octree.Octree.locate_lattice`); the stencil grouping and the contact
-corners' weights. The block pattern and AIJ layout of the Newton matrix are in
-:mod:`mpmx.octree_pattern`."""
+location (:meth:`mpmx.octree.Octree.locate_lattice`) and the split test's samples
+(:func:`mpmx.octree.split_to_leaves`); the stencil grouping; the contact corners' weights,
+their positions and the scatter of their forces in each evaluation
+(:class:`mpmx.octree_loads.LeafCorners`). The block pattern and AIJ layout of the Newton
+matrix are in :mod:`mpmx.octree_pattern`."""
 from __future__ import annotations
 
 import numpy as np
@@ -233,6 +235,23 @@ def locate_corners(x, l, origin, h, n, max_level, sorted_keys, order, present, a
 
 
 @_njit
+def locate_samples(x, l, cand, offsets, origin, h, n, max_level, sorted_keys, order, present, anchors, levels,
+                   out):
+    """:func:`locate_cells` of the points x[q] + l[q] * offsets[j] (``offsets`` (S, 3), in
+    units of the half-widths) of the boxes ``cand`` (k,) of ``x``, ``l`` (N, 3), into ``out``
+    (k, S); the arithmetic of :func:`mpmx.octree.split_to_leaves` and
+    :meth:`mpmx.octree.Octree.locate` (the numpy twin)."""
+    ns = offsets.shape[0]
+    cells = np.empty((ns, 3), dtype=np.int64)
+    for t in range(cand.shape[0]):
+        q = cand[t]
+        for j in range(ns):
+            for d in range(3):
+                cells[j, d] = np.int64(np.floor((x[q, d] + l[q, d] * offsets[j, d] - origin[d]) / h))
+        locate_cells(cells, n, max_level, sorted_keys, order, present, anchors, levels, out[t])
+
+
+@_njit
 def distinct_rows(col, first, gimps, s):
     """The distinct stencils among the rows ``col[first[g]:first[g] + s]`` of the GIMPs
     ``gimps`` (m,), by a hash table on the rows' contents: (m,) the distinct row of each, in
@@ -378,7 +397,7 @@ def corner_weights(xi, leaf, conn, indptr, indices, data, width, nodes, N):
 def add_corner_stiffness(active, row, N, K, slots, data):
     """data[slots[row[c], a, b, k]] += N[c, a] N[c, b] K[c, k] for the corners ``active``: the
     contact corners' stiffness N N^T (x) K_c on the AIJ values ``data`` (the numpy twin:
-    :meth:`mpmx.octree_system.OctreeStepSystem._contact_data` with ``compiled`` False);
+    :meth:`mpmx.octree_loads.LeafCorners.stiffness` with ``compiled`` False);
     ``row`` (nc,) the row of each corner's leaf in ``slots`` (L, w, w, 9), ``K`` (nc, 3, 3)."""
     w = N.shape[1]
     for t in range(active.shape[0]):
@@ -395,3 +414,38 @@ def add_corner_stiffness(active, row, N, K, slots, data):
                 for i in range(3):
                     for j in range(3):
                         data[slots[r, a, b, 3 * i + j]] += nab * K[c, i, j]
+
+
+@_njit
+def corner_positions(X, N, nodes, du, x):
+    """x[c] = X[c] + sum_a N[c, a] du[3 nodes[c, a] : +3]: the contact corners' current
+    positions (nc, 3) [m] from their start-of-step ``X`` (nc, 3), folded basis ``N`` (nc, w)
+    on free ``nodes`` (nc, w) and the free dofs ``du`` (3 f,) (the numpy twin:
+    :func:`mpmx.contact.penalty.narrow_phase`'s einsum)."""
+    for c in range(X.shape[0]):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for a in range(N.shape[1]):
+            na = N[c, a]
+            k = 3 * nodes[c, a]
+            s0 += na * du[k]
+            s1 += na * du[k + 1]
+            s2 += na * du[k + 2]
+        x[c, 0] = X[c, 0] + s0
+        x[c, 1] = X[c, 1] + s1
+        x[c, 2] = X[c, 2] + s2
+
+
+@_njit
+def add_corner_forces(nodes, N, force, f):
+    """f[3 nodes[c, a] + i] += N[c, a] force[c, i]: the contact corners' forces ``force``
+    (nc, 3) [N] spread on the dofs ``f`` (3 f,) with the folded basis ``N`` (nc, w) on free
+    ``nodes`` (nc, w) (the numpy twin: the bincount of
+    :meth:`mpmx.octree_loads.LeafCorners.evaluate` with ``compiled`` False)."""
+    for c in range(N.shape[0]):
+        for a in range(N.shape[1]):
+            na = N[c, a]
+            k = 3 * nodes[c, a]
+            for i in range(3):
+                f[k + i] += na * force[c, i]

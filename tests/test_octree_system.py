@@ -175,6 +175,32 @@ def test_compiled_contact_stiffness_matches_numpy_twin(setup):
     assert np.abs(out[1] - out[0]).max() < 1e-14 * np.abs(out[0]).max()
 
 
+def test_compiled_corner_positions_and_forces_match_numpy_twin(setup):
+    """octree_compiled.corner_positions and add_corner_forces (the contact corners' current
+    positions and the scatter of their forces, on nodes folded through T) against the numpy
+    gather and bincount of the system's numpy path; and the whole contact part of the
+    evaluation (f_ext, the contact state) on both paths."""
+    from mpmx import octree_compiled as oc
+
+    system = _system(setup, True)
+    c = system.corners
+    rng = np.random.default_rng(10)
+    du, force = 1e-3 * rng.normal(size=system.num_dofs), rng.normal(size=(c.size, 3))
+    x = np.empty((c.size, 3))
+    oc.corner_positions(c.X, np.ascontiguousarray(c.N), np.ascontiguousarray(c.nodes), du, x)
+    cd = system.dofs(c.nodes)
+    assert np.abs(x - (c.X + np.einsum("ca,cai->ci", c.N, du[cd]))).max() < 1e-15
+    f = np.zeros(system.num_dofs)
+    oc.add_corner_forces(np.ascontiguousarray(c.nodes), np.ascontiguousarray(c.N), force, f)
+    ref = np.bincount(cd.ravel(), minlength=system.num_dofs, weights=np.einsum("ca,ci->cai", c.N, force).ravel())
+    assert np.abs(f - ref).max() < 1e-14 * np.abs(ref).max()
+    out = [_system(setup, compiled).evaluate(du) for compiled in (False, True)]
+    (_, _, e0, _, _, c0), (_, _, e1, _, _, c1) = out
+    assert c0.active.sum() > 10 and np.array_equal(c0.active, c1.active)
+    assert np.abs(e1 - e0).max() < 1e-13 * np.abs(e0).max()
+    assert np.abs(c1.x - c0.x).max() < 1e-15 and np.abs(c1.stiffness - c0.stiffness).max() < 1e-12 * np.abs(c0.stiffness).max()
+
+
 def test_compiled_kernel_matches_numpy_twin(setup):
     rng = np.random.default_rng(6)
     out = []
@@ -228,6 +254,24 @@ def test_split_goes_down_to_leaf_over_gimps_per_element_and_spares_stretched_gim
     integral = (st.v[:, None, None] * st.sigma).sum(0)
     assert np.abs((out.v[:, None, None] * out.sigma).sum(0) - integral).max() < 1e-14 * np.abs(integral).max()
     assert np.unique(out.gid).size == out.size
+
+
+def test_compiled_sample_location_matches_numpy_twin(setup):
+    """octree_compiled.locate_samples (the 3 x 3 x 3 sample of the GIMP boxes that decides the
+    splits) against the numpy twin, on the graded tree with boxes off the lattice, some
+    reaching out of the domain; and the splits of the two paths agree."""
+    from mpmx.octree import _sample_leaves
+
+    tree, mesh, st, *_ = setup
+    rng = np.random.default_rng(11)
+    x = st.x + rng.uniform(-0.05, 0.05, st.x.shape)
+    l = st.l * rng.uniform(0.5, 1.5, st.l.shape)
+    cand = np.flatnonzero(rng.random(st.size) < 0.7)
+    a, b = (_sample_leaves(tree, x, l, cand, compiled=c) for c in (False, True))
+    assert np.array_equal(a, b) and (a < 0).any() and np.unique(a[a >= 0]).size > 10
+    coarse = fill_block([0.0, 0.0, 0.0], [0.8, 0.8, 0.8], 0.4, 2)
+    s0, s1 = (split_to_leaves(tree, coarse.copy(), coarse.size, 2, compiled=c) for c in (False, True))
+    assert s0.size > coarse.size and np.array_equal(s0.gid, s1.gid) and np.array_equal(s0.x, s1.x)
 
 
 def test_a_gimp_born_in_a_base_cell_is_split_in_a_leaf_of_its_size():
