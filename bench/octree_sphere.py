@@ -170,7 +170,7 @@ def dof_count(name: str, folder: Path) -> int:
 
 
 def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, repeat: int = 5,
-                  count_iterations: bool = False) -> dict:
+                  count_iterations: bool = False, layers: int = 0) -> dict:
     """Microseconds per GIMP of the first step's setup (warm: the median of ``repeat`` setups)
     and of one evaluation (stress, r and K at du = 0, the median of ``repeat``); with
     ``count_iterations``, also the Newton evaluations per increment of the whole run (its
@@ -182,7 +182,7 @@ def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, r
     from mpmx.model import build_model
     from mpmx.simulation import setup_step
 
-    cfg = mpmx.load_config(config(folder, h, adaptivity, base), base_dir=folder)
+    cfg = mpmx.load_config(config(folder, h, adaptivity, base, layers=layers), base_dir=folder)
     model = build_model(cfg, MPI.COMM_SELF)
     log = RunLog(MPI.COMM_SELF, quiet=True)
     setup_step(model, 0.25, 0.25, log)  # warm: numba's cache loads, the sphere's BVH
@@ -227,17 +227,24 @@ COST_CASES = {"uniform h/2": ("none", H / 2, None),
               "uniform h/2 as an octree": ("uniform", H / 2, None),
               "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H),
               "octree h/16 (base 2h)": ("rigid body surface", H / 16, 2 * H)}
+#: with --cost-layers: the octree that meets the accuracy goal against the uniform mesh of its
+#: dx refined (whose whole run, 1955 s, is not repeated for k_run: its k_run is left out)
+LAYER_COST_CASES = {"uniform h/4": ("none", H / 4, None, 0, False),
+                    "octree h/4 (base 2h), 4 layers": ("rigid body surface", H / 4, 2 * H, 4, True)}
 
 
-def cost_table(folder: Path, rounds: int = 5) -> None:
+def cost_table(folder: Path, rounds: int = 5, layers: bool = False) -> None:
     """Prints the per-GIMP cost table: each case in its own process, ``rounds`` times in turn
     (the machine is shared: the medians over the rounds), the uniform compiled path measured in
-    the same run as the reference of the ratios."""
-    runs = {label: [] for label in COST_CASES}
+    the same run as the reference of the ratios; with ``layers`` also LAYER_COST_CASES."""
+    cases = {label: (*c, 0, True) for label, c in COST_CASES.items()}
+    if layers:
+        cases.update(LAYER_COST_CASES)
+    runs = {label: [] for label in cases}
     for r in range(rounds):
-        for label, (ad, h, base) in COST_CASES.items():
+        for label, (ad, h, base, n_layers, count) in cases.items():
             proc = subprocess.run([sys.executable, __file__, "--cost-worker", ad, str(h), str(base), str(folder),
-                                   "1" if r == 0 else "0"], capture_output=True, text=True)
+                                   "1" if r == 0 and count else "0", str(n_layers)], capture_output=True, text=True)
             if proc.returncode != 0:
                 print(f"{label}: failed\n{proc.stderr[-2000:]}")
                 continue
@@ -265,7 +272,7 @@ def cost_table(folder: Path, rounds: int = 5) -> None:
             ratio = np.median([(a["setup_us"] + k * a["eval_us"]) / (b["setup_us"] + k * b["eval_us"])
                                for a, b in zip(runs[label], ref_runs)]) if ref_runs else float("nan")
             cells.append(f"{cost:.2f} ({ratio:.2f}x)")
-        path = "compiled uniform" if COST_CASES[label][0] == "none" else "octree"
+        path = "compiled uniform" if cases[label][0] == "none" else "octree"
         print(f"| {label} | {path} | {c['gimps']} | {c['dofs']} | {c['setup_us']:.2f} | {c['eval_us']:.2f} | "
               f"{k_run:.2f} | " + " | ".join(cells) + " |")
     contact_table(runs, med)
@@ -312,7 +319,8 @@ def main() -> None:
         return
     if args and args[0] == "--cost-worker":
         print(json.dumps(evaluate_cost(args[1], float(args[2]), None if args[3] in ("none", "None") else float(args[3]),
-                                       Path(args[4]), count_iterations=len(args) > 5 and args[5] == "1")))
+                                       Path(args[4]), count_iterations=len(args) > 5 and args[5] == "1",
+                                       layers=int(args[6]) if len(args) > 6 else 0)))
         return
     optional = {"uniform h/4": "--fine", "octree h/8, buffer": "--buffer", "octree h/4, buffer h/2": "--buffer",
                 "octree h/4, buffer h": "--buffer", "octree h/4 (base h), buffer h": "--buffer",
@@ -361,7 +369,8 @@ def main() -> None:
         if "--cost" in args:
             folder = Path(tmp) / "cost"
             folder.mkdir()
-            cost_table(folder, rounds=int(args[args.index("--rounds") + 1]) if "--rounds" in args else 5)
+            cost_table(folder, rounds=int(args[args.index("--rounds") + 1]) if "--rounds" in args else 5,
+                       layers="--cost-layers" in args)
 
 
 if __name__ == "__main__":
