@@ -42,6 +42,7 @@ class Model:
     eig_hint: np.ndarray | None = None  # (N, 3, 3) eigenvectors of b_e at the last step (speed only)
     free_steps: list = field(default_factory=list)  # contact.free_body.BodyStep of this step
     last_increment: object = None  # mpmx.predictor.LastIncrement: where the next Newton starts
+    contact_keys: np.ndarray | None = None  # corners in contact at the last step ("first contact set")
     timeline: object = None  # mpmx.dynamics.timeline.TimeLine: physical time, dynamic stages
     octree: object = None  # mpmx.octree_model.OctreeRun with "adaptivity", else None (the uniform grid)
 

@@ -28,6 +28,8 @@ class NewtonResult:
     contact: object  # ContactState or None (this rank's corners)
     errors: list
     dist: object  # the step's DistributedSystem (global <-> local maps)
+    #: per iteration: the contact set and the line search (:func:`contact_changes`)
+    trace: list | None = None
 
 
 #: with ``"line search": "auto"`` the line search starts after this many corrections that
@@ -99,6 +101,7 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
 
     search = [line_search]  # "auto" turns into "on" (within evaluate too)
     growths = 0  # corrections that increased the error
+    trace, last_contact, factor = [], None, None  # factor: the line search's (1: a full step)
     if comm.allreduce(int(du0 is not None and du0.size != du.getLocalSize())):
         du0 = None  # the dofs changed (free bodies, an octree refined anew) on some rank
     initial = None if du0 is None else start_from_prediction(du, du0, evaluate, log)
@@ -114,6 +117,7 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
             # the full correction made things worse (contact or slip changing state, plastic
             # flow): backtrack along it, keep the best of du_prev + a step, a = 1/2, 1/4, 1/8
             best_a, best_err = 1.0, err
+            factor = 1.0
             for a in (0.5, 0.25, 0.125):
                 du.axpy(-(1.0 - a), step)
                 trial_state, e = evaluate(tangent=False)
@@ -123,6 +127,7 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
                     best_a, best_err = a, e
                 du.axpy(1.0 - a, step)
             if best_a < 1.0:
+                factor = best_a
                 du.axpy(-(1.0 - best_a), step)
                 if state is not None:
                     state[0][3].destroy(); state[1].destroy()
@@ -137,13 +142,18 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
             step = None
         errors.append(err)
         log.iteration(it, err, dt, solve_time)
+        trace.append(contact_changes(comm, last_contact, contact, err, factor))
+        last_contact, factor = contact, None
+        if trace[-1]["active"] is not None:
+            log.line(contact_line(trace[-1]))
         floor = contact_roundoff(comm, system, contact)
-        if err < tol or (ref == 0.0 and res == 0.0) or (it > 0 and res <= floor):
+        held = comm.allreduce(contact.held_out if contact is not None else 0)
+        if not held and (err < tol or (ref == 0.0 and res == 0.0) or (it > 0 and res <= floor)):
             if err >= tol and res > 0.0:
                 log.line(f"converged to the round-off of the {getattr(system, 'roundoff_of', 'contact forces')} "
                          f"({floor:.3e} N)")
             K.destroy()
-            return NewtonResult(du, du_local, trial, contact, errors, dist)
+            return NewtonResult(du, du_local, trial, contact, errors, dist, trace)
         if initial is not None and _wandering(errors):
             K.destroy()
             raise StepFailure(f"Newton wandered from the predicted start (error "
@@ -215,6 +225,36 @@ def start_from_prediction(du, du0: np.ndarray, evaluate, log: RunLog):
     du.set(0.0)
     log.line(f"predictor not taken: residual {res:.3e} N against {zero_res:.3e} N from zero")
     return None
+
+
+def contact_changes(comm, before, after, err: float, factor: float | None) -> dict:
+    """What changed in the contact set from the iterate ``before`` to ``after`` (ContactState
+    of the same corners, or None), collective: the penetrating corners (``active``), those
+    that entered and left contact, the penetrating ones whose closest triangle or feature of
+    the body changed (``switched``); with the Newton error and the line search's factor of
+    the step (None: no line search, 1: it kept the full step)."""
+    row = {"error": err, "factor": factor, "active": None, "entered": 0, "left": 0, "switched": 0}
+    if after is None:
+        return row
+    counts = [int(after.active.sum()), 0, 0, 0]
+    if before is not None and before.active.shape == after.active.shape:
+        both = before.active & after.active
+        moved = (before.triangle != after.triangle)
+        if after.feature is not None and before.feature is not None:
+            moved |= before.feature != after.feature
+        counts[1:] = [int((after.active & ~before.active).sum()),
+                      int((before.active & ~after.active).sum()), int((both & moved).sum())]
+    row.update(zip(("active", "entered", "left", "switched"), comm.allreduce(np.array(counts)).tolist()))
+    return row
+
+
+def contact_line(row: dict) -> str:
+    """The log line of :func:`contact_changes`' ``row``."""
+    text = (f"    contact: {row['active']} corners in contact (+{row['entered']} "
+            f"-{row['left']}), {row['switched']} switched triangle or feature")
+    if row["factor"] is not None:
+        text += f"; line search factor {row['factor']:g}"
+    return text
 
 
 def contact_roundoff(comm, system: StepSystem, contact) -> float:

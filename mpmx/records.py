@@ -37,6 +37,8 @@ class IncrementRecord:
     normal_force: np.ndarray | None = None  # (n_bodies,) sum of the corners' normal forces [N]
     friction: np.ndarray | None = None  # (n_bodies, 3) sum of their tangential forces [N]
     slip_fraction: np.ndarray | None = None  # (n_bodies,) share of normal_force on the Coulomb cone
+    #: per Newton iteration: error, contact set changes, line search factor (mpmx.newton.contact_changes)
+    newton_trace: list | None = None
 
     @property
     def iterations(self) -> int:

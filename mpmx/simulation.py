@@ -114,8 +114,24 @@ def contact_search(model: Model, t_end: float, dt: float, placed: tuple | None =
         return None
     db, margins, motion = placed if placed is not None else place_bodies(model, t_end, dt)
     st = model.state
-    return broad_phase(model.grid, st.x, st.l, st.gid, corner_stiffness(model, st), model.bodies,
-                       margins, db, model.friction, motion=motion)
+    corners = broad_phase(model.grid, st.x, st.l, st.gid, corner_stiffness(model, st), model.bodies,
+                          margins, db, model.friction, motion=motion)
+    if model.contact_keys is not None:  # "first contact set": "last converged"
+        corners.start_set = np.isin(corners.key, model.contact_keys)
+    return corners
+
+
+def remember_contact_set(model: Model, corners, contact) -> None:
+    """With ``"first contact set": "last converged"``: keep the keys of the corners in contact
+    at the end of this step (replicated on every rank; collective), whose first Newton
+    evaluation of the next step holds every other corner out of contact."""
+    if model.config["Solver"].get("first contact set", "penetrating") != "last converged":
+        return
+    keys = corners.key[contact.active] if contact is not None and corners is not None else np.zeros(0, dtype=np.int64)
+    comm = model.background.comm
+    if comm.size > 1:
+        keys = np.concatenate(comm.allgather(keys))
+    model.contact_keys = np.sort(keys)
 
 
 def traction_forces(model: Model, t_end: float):
@@ -287,6 +303,7 @@ def increment_record(model: Model, inc, increment: int, previous: IncrementRecor
     force = comm.allreduce(force)
     record = IncrementRecord(increment, t, inc.dt, res.errors, inc.cuts, force.sum(axis=0),
                              force, free_body.translations(model.bodies, model.path, t))
+    record.newton_trace = res.trace
     if model.bodies:  # pose, rates and torque (rigid_body*.csv of turning and free bodies)
         from mpmx.output.body_table import body_states
 
@@ -366,6 +383,7 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
             end_step(model, inc.setup.system, res.du_local, res.contact)  # GIMP velocities, accelerations
             update_points(model, inc.setup.system, res.du_local, res.trial)
             update_friction(model, inc.setup.system.corners, res.contact)
+            remember_contact_set(model, inc.setup.system.corners, res.contact)
             migrate(model)
         stepper.commit(inc)
         increment, t = stepper.increment, stepper.t

@@ -464,6 +464,12 @@ SCHEMA: dict[str, Key] = {
                             "start from zero (the sphere: 0.3 % apart; docs/method.md). "
                             "`none`: from zero.",
                             ("none", "extrapolate"), "none"),
+        "first contact set": choice("Which GIMP corners the first Newton iteration of an "
+                                    "increment puts in contact. `penetrating`: every corner "
+                                    "inside a rigid body once it has moved (at du = 0); "
+                                    "`last converged`: only those in contact at the end of the "
+                                    "last increment (the others join from the second "
+                                    "iteration).", ("penetrating", "last converged"), "penetrating"),
         "F-bar": choice("`yes`: the stress of each GIMP follows its deformation with the "
                         "volume change replaced by the mean of its cell (F-bar, Coombs et al. "
                         "2018), which removes the volumetric locking of isochoric plastic flow "

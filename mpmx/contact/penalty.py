@@ -73,6 +73,9 @@ class ContactCorners:
     dynamic: float = 0.0
     gap_start: np.ndarray | None = None  # (nc,) signed gap at the step's start (dynamic) [m]
     conserving: bool = False  # dynamic: the discrete-gradient normal force, else the end-of-step one
+    #: (nc,) bool: the corners in contact at the end of the last step; given, the first
+    #: evaluation of the step (du = 0) holds the others out of contact (:mod:`mpmx.contact_start`)
+    start_set: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -194,6 +197,7 @@ class ContactState:
     #: ``f_T`` and the reported forces (:meth:`body_force`, :meth:`triangle_forces`,
     #: :attr:`average_force`) are the physical ones
     scale: float = 1.0
+    held_out: int = 0  # penetrating corners held out of contact (ContactCorners.start_set)
 
     @property
     def average_force(self) -> np.ndarray:
@@ -294,6 +298,7 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
     gap, normal = sd.gap, sd.normal
     B = sd.curvature()  # g dn/dx, zero on faces and flat features
     stiffness = np.zeros((nc, 3, 3))
+    held_out = 0
     if corners.dynamic and corners.conserving:  # the step-average (discrete-gradient) normal force
         if corners.gap_start is None:  # the corner against the body at the step's start pose
             corners.gap_start = _signed_distances(corners.X + corners.db, corners.body, bodies).gap
@@ -306,6 +311,9 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
                         - curv[:, None, None] * B[a])
     else:
         active = gap < 0.0
+        if predictor and corners.start_set is not None:
+            held_out = int(np.sum(active & ~corners.start_set))
+            active &= corners.start_set
         f_N = np.where(active, -corners.eps_N * gap, 0.0)
         eps = corners.eps_N[active, None, None]
         stiffness[active] = eps * normal[active, :, None] * normal[active, None, :] + eps * B[active]
@@ -333,7 +341,7 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
         force, stiffness = scale * force, scale * stiffness
     return ContactState(x=x, gap=gap, normal=normal, force=force, active=active, triangle=sd.triangle,
                         body=corners.body, f_T=f_T, slip=slip, stiffness=stiffness, feature=sd.feature,
-                        scale=scale)
+                        scale=scale, held_out=held_out)
 
 
 def dynamic_normal_force(eps_N: np.ndarray, gap_start: np.ndarray, gap: np.ndarray):
