@@ -62,6 +62,8 @@ def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, 
             if h is not None:
                 np.savez(tmp / f"friction_{j}.npz", keys=h.keys, f_T=h.f_T,
                          slip=h.slip if h.slip is not None else np.zeros(h.keys.size, dtype=bool))
+        if model.contact_keys is not None:  # the first contact set of the next increment
+            np.save(tmp / "contact_keys.npy", model.contact_keys)
         run = model.octree
         if run is not None and run.mesh is not None:  # the leaves (a stage that keeps them)
             np.savez(tmp / "octree.npz", levels=run.mesh.tree.levels, anchors=run.mesh.tree.anchors,
@@ -123,6 +125,8 @@ def read_checkpoint(path: Path, model) -> dict:
 
         data = np.load(last)
         model.last_increment = LastIncrement(data["du"], float(data["dt"]), int(data["stage"]))
+    if (path / "contact_keys.npy").exists():
+        model.contact_keys = np.load(path / "contact_keys.npy")
     meta["history"] = [IncrementRecord(h["increment"], h["time"], h["dt"], h["errors"], h["cuts"],
                                        np.array(h["contact_force"]), np.array(h["body_forces"]),
                                        np.array(h["translation"]),

@@ -1,0 +1,86 @@
+"""The first contact set of an increment (issue 15, ``"first contact set"``): the first Newton
+evaluation holds out of contact the corners that were not in contact at the end of the last
+increment, which saves the iterations that plain Newton spends releasing the corners a rigid
+body overlaps once it has moved."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mpmx
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the body forces F_z [N] per increment of the coarse sphere below with exact Newton steps
+#: from zero (every corner the sphere overlaps in contact at the first iteration: main's
+#: Newton; 29 Newton iterations, 49 linear solves: increment 4 failed once and was retried
+#: with the line search)
+REFERENCE_FZ = [-584.4893462703085, -1468.5163662017635, -3447.6171317151957,
+                -6334.173367398449, -8762.054991291763, -11762.926920511673]
+
+
+def coarse_sphere(folder, **solver) -> dict:
+    """bench/newton_cost.py's sphere20k (the issue's icosphere of 20,480 triangles pressed 0.06 m
+    into a Hencky block in 6 increments) on 10^3 cells of 0.1 m (3,993 dofs)."""
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=5, radius=0.1)
+    ref = trimesh.load(ROOT / "meshes" / "sphere.stl")  # placed as meshes/sphere.stl is
+    mesh.apply_translation(ref.bounds.mean(axis=0) - mesh.bounds.mean(axis=0))
+    mesh.export(folder / "sphere20k.stl")
+    return {
+        "Mesh": {"domain size x": 1.0, "domain size y": 1.0, "domain size z": 1.0, "dx refined": 0.1},
+        "Initial GIMP distribution": {"Initial GIMP distribution x": 1.0, "Initial GIMP distribution y": 1.0,
+                                      "Initial GIMP distribution z": 0.8},
+        "Boundary conditions": {p: "roller" for p in ("neg x-plane", "pos x-plane", "neg y-plane",
+                                                      "pos y-plane", "neg z-plane")},
+        "Material": {"number of layers": 1, "layers": [{"type": "Hencky",
+                     "assigned material properties": {"E": 1.0e6, "nu": 0.3}}]},
+        "Rigid body": {"geometry": str(folder / "sphere20k.stl"), "prescribed displacement z": -0.06,
+                       "normal penalty factor": 50},
+        "Solver": dict({"solve type": "static", "number of increments": 6, "linear solver": "mumps"}, **solver),
+        "Output Data": {"vtu data": "no", "vtk data": "no"},
+    }
+
+
+def test_last_contact_set_saves_iterations_on_the_sphere(tmp_path):
+    """The coarse sphere from the last converged contact set: at most 22 Newton iterations
+    (3.7 per increment) and as many linear solves, against 29 and 49 from every overlapped
+    corner; the forces within 3e-3 of the reference (the faceted sphere has several penalty
+    equilibria: from the third increment on this path reaches one 2.6e-3 from it, measured)."""
+    data = coarse_sphere(tmp_path, **{"first contact set": "last converged"})
+    path = tmp_path / "sphere.json"
+    path.write_text(json.dumps(data))
+    res = mpmx.run(path, quiet=True)
+    assert sum(h.iterations for h in res.increments) <= 22
+    assert res.solver["solves"] <= 22
+    fz = [h.contact_force[2] for h in res.increments]
+    assert fz[:2] == pytest.approx(REFERENCE_FZ[:2], rel=1e-9)
+    assert fz == pytest.approx(REFERENCE_FZ, rel=3e-3)
+    first = [h.newton_trace[0] for h in res.increments[1:]]
+    final = [h.newton_trace[-1] for h in res.increments[:-1]]
+    assert [a["active"] for a in first] == [b["active"] for b in final]  # the set carried over
+
+
+def test_held_out_corners_are_not_converged_on():
+    """A corner that penetrates but was not in contact at the end of the last step gets no
+    force at du = 0, and the contact state counts it (Newton does not stop there); from the
+    second evaluation (du != 0) every penetrating corner is in contact."""
+    import trimesh
+
+    from mpmx.contact.penalty import ContactCorners, narrow_phase
+    from mpmx.contact.rigid import RigidBody
+
+    body = RigidBody(trimesh.creation.box(extents=(1.0, 1.0, 1.0)))
+    X = np.array([[0.0, 0.0, 0.45], [0.1, 0.0, 0.45], [0.0, 0.0, 0.6]])  # 2 inside, 1 outside
+    n = len(X)
+    corners = ContactCorners(owner=np.arange(n), key=np.arange(n), body=np.zeros(n, dtype=int), X=X,
+                             cell=np.zeros(n, dtype=int), nodes=np.zeros((n, 8), dtype=int),
+                             N=np.full((n, 8), 0.125), eps_N=np.ones(n), eps_T=np.ones(n),
+                             mu=np.zeros(n), f_T_old=np.zeros((n, 3)), slipped=np.zeros(n, dtype=bool),
+                             db=np.zeros((n, 3)), start_set=np.array([True, False, False]))
+    first = narrow_phase(corners, np.zeros((n, 8, 3)), [body], predictor=True)
+    assert first.active.tolist() == [True, False, False] and first.held_out == 1
+    assert np.allclose(first.force[1], 0.0) and first.force[0, 2] == pytest.approx(0.05)
+    later = narrow_phase(corners, np.full((n, 8, 3), 1e-6), [body])
+    assert later.active.tolist() == [True, True, False] and later.held_out == 0
