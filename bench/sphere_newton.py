@@ -49,6 +49,7 @@ def run_case(case: str, solver: dict) -> dict:
         res = mpmx.run(path, quiet=True)
         wall = time.perf_counter() - t0
     s = res.solver
+    load = (load + os.getloadavg()[0]) / 2  # the 1-minute load average, at the start and the end
     return {"case": case, "solver_keys": solver, "wall": wall, "load": load,
             "iterations": [h.iterations for h in res.increments],
             "forces": [np.asarray(h.body_forces).tolist() for h in res.increments],

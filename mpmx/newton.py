@@ -104,9 +104,15 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
     trace, last_contact, factor = [], None, None  # factor: the line search's (1: a full step)
     if comm.allreduce(int(du0 is not None and du0.size != du.getLocalSize())):
         du0 = None  # the dofs changed (free bodies, an octree refined anew) on some rank
+    corners = getattr(system, "corners", None)  # "first contact set": "last converged"
+    hold = corners is not None and corners.start_set is not None
+    if hold:  # the first iterate (at zero or the prediction) with the last converged set
+        corners.holding = True
     initial = None if du0 is None else start_from_prediction(du, du0, evaluate, log)
     for it in range(max_iter + 1):
         state, err = evaluate() if it > 0 or initial is None else initial
+        if hold and it == 0:
+            corners.holding = False
         if step is not None and err > errors[-1]:
             growths += 1
             if search[0] == "auto" and growths >= GROWTHS_BEFORE_LINE_SEARCH:

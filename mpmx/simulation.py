@@ -116,8 +116,8 @@ def contact_search(model: Model, t_end: float, dt: float, placed: tuple | None =
     st = model.state
     corners = broad_phase(model.grid, st.x, st.l, st.gid, corner_stiffness(model, st), model.bodies,
                           margins, db, model.friction, motion=motion)
-    if model.contact_keys is not None:  # "first contact set": "last converged"
-        corners.start_set = np.isin(corners.key, model.contact_keys)
+    if model.contact_keys is not None and model.contact_keys.size:  # "first contact set":
+        corners.start_set = np.isin(corners.key, model.contact_keys)  # "last converged"
     return corners
 
 

@@ -63,9 +63,9 @@ def test_last_contact_set_saves_iterations_on_the_sphere(tmp_path):
 
 
 def test_held_out_corners_are_not_converged_on():
-    """A corner that penetrates but was not in contact at the end of the last step gets no
-    force at du = 0, and the contact state counts it (Newton does not stop there); from the
-    second evaluation (du != 0) every penetrating corner is in contact."""
+    """While the corners are held (the first Newton iterate of a step), a corner that penetrates
+    but was not in contact at the end of the last step gets no force, and the contact state
+    counts it (Newton does not stop there); after it, every penetrating corner is in contact."""
     import trimesh
 
     from mpmx.contact.penalty import ContactCorners, narrow_phase
@@ -78,9 +78,10 @@ def test_held_out_corners_are_not_converged_on():
                              cell=np.zeros(n, dtype=int), nodes=np.zeros((n, 8), dtype=int),
                              N=np.full((n, 8), 0.125), eps_N=np.ones(n), eps_T=np.ones(n),
                              mu=np.zeros(n), f_T_old=np.zeros((n, 3)), slipped=np.zeros(n, dtype=bool),
-                             db=np.zeros((n, 3)), start_set=np.array([True, False, False]))
+                             db=np.zeros((n, 3)), start_set=np.array([True, False, False]), holding=True)
     first = narrow_phase(corners, np.zeros((n, 8, 3)), [body], predictor=True)
     assert first.active.tolist() == [True, False, False] and first.held_out == 1
     assert np.allclose(first.force[1], 0.0) and first.force[0, 2] == pytest.approx(0.05)
+    corners.holding = False
     later = narrow_phase(corners, np.full((n, 8, 3), 1e-6), [body])
     assert later.active.tolist() == [True, True, False] and later.held_out == 0

@@ -73,9 +73,11 @@ class ContactCorners:
     dynamic: float = 0.0
     gap_start: np.ndarray | None = None  # (nc,) signed gap at the step's start (dynamic) [m]
     conserving: bool = False  # dynamic: the discrete-gradient normal force, else the end-of-step one
-    #: (nc,) bool: the corners in contact at the end of the last step; given, the first
-    #: evaluation of the step (du = 0) holds the others out of contact (:mod:`mpmx.contact_start`)
+    #: (nc,) bool: the corners in contact at the end of the last step ("first contact set":
+    #: "last converged"); while ``holding`` (the first Newton iterate of the step, at zero or
+    #: at the prediction: :func:`mpmx.newton.newton`), every other corner is out of contact
     start_set: np.ndarray | None = None
+    holding: bool = False
 
     @property
     def size(self) -> int:
@@ -311,7 +313,7 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
                         - curv[:, None, None] * B[a])
     else:
         active = gap < 0.0
-        if predictor and corners.start_set is not None:
+        if corners.holding and corners.start_set is not None:
             held_out = int(np.sum(active & ~corners.start_set))
             active &= corners.start_set
         f_N = np.where(active, -corners.eps_N * gap, 0.0)
