@@ -458,18 +458,25 @@ SCHEMA: dict[str, Key] = {
                             "evaluation per increment); an increment that fails from the "
                             "prediction is retried from zero. For monotone loading of elastic "
                             "bodies (the sphere of bench/newton_cost.py: 32 Newton iterations "
-                            "instead of 43); frictional sliding and plastic collapse gain "
+                            "instead of 43; the issue's icosphere: 29 instead of 44); frictional sliding and plastic collapse gain "
                             "little or nothing. Where contact has several equilibria within "
                             "the tolerance (a faceted body) it can reach another one than a "
-                            "start from zero (the sphere: 0.3 % apart; docs/method.md). "
+                            "start from zero (the sphere: 0.3 % apart, the icosphere 1 %; "
+                            "docs/method.md, docs/performance.md). "
                             "`none`: from zero.",
                             ("none", "extrapolate"), "none"),
-        "first contact set": choice("Which GIMP corners the first Newton iteration of an "
-                                    "increment puts in contact. `penetrating`: every corner "
-                                    "inside a rigid body once it has moved (at du = 0); "
+        "first contact set": choice("Which GIMP corners are in contact at the first Newton "
+                                    "iterate of an increment (at zero or at the predictor's "
+                                    "start). `penetrating`: every corner inside a rigid body. "
                                     "`last converged`: only those in contact at the end of the "
                                     "last increment (the others join from the second "
-                                    "iteration).", ("penetrating", "last converged"), "penetrating"),
+                                    "iteration), instead of every corner the body overlaps "
+                                    "once it has moved, most of which the next iterations "
+                                    "release again (the issue's sphere, bench/sphere_newton.py: "
+                                    "33 Newton iterations instead of 44, 29 with the predictor; "
+                                    "it reached another of the faceted sphere's equilibria in "
+                                    "the last increment, docs/performance.md).",
+                                    ("penetrating", "last converged"), "penetrating"),
         "F-bar": choice("`yes`: the stress of each GIMP follows its deformation with the "
                         "volume change replaced by the mean of its cell (F-bar, Coombs et al. "
                         "2018), which removes the volumetric locking of isochoric plastic flow "
