@@ -238,19 +238,22 @@ def contact_changes(comm, before, after, err: float, factor: float | None) -> di
     of the same corners, or None), collective: the penetrating corners (``active``), those
     that entered and left contact, the penetrating ones whose closest triangle or feature of
     the body changed (``switched``); with the Newton error and the line search's factor of
-    the step (None: no line search, 1: it kept the full step)."""
-    row = {"error": err, "factor": factor, "active": None, "entered": 0, "left": 0, "switched": 0}
-    if after is None:
-        return row
-    counts = [int(after.active.sum()), 0, 0, 0]
-    if before is not None and before.active.shape == after.active.shape:
-        both = before.active & after.active
-        moved = (before.triangle != after.triangle)
-        if after.feature is not None and before.feature is not None:
-            moved |= before.feature != after.feature
-        counts[1:] = [int((after.active & ~before.active).sum()),
-                      int((before.active & ~after.active).sum()), int((both & moved).sum())]
-    row.update(zip(("active", "entered", "left", "switched"), comm.allreduce(np.array(counts)).tolist()))
+    the step (None: no line search, 1: it kept the full step). ``active`` is None when no rank
+    has contact corners."""
+    counts = np.zeros(5, dtype=np.int64)  # ranks with corners, active, entered, left, switched
+    if after is not None:
+        counts[:2] = 1, int(after.active.sum())
+        if before is not None and before.active.shape == after.active.shape:
+            both = before.active & after.active
+            moved = before.triangle != after.triangle
+            if after.feature is not None and before.feature is not None:
+                moved |= before.feature != after.feature
+            counts[2:] = [int((after.active & ~before.active).sum()),
+                          int((before.active & ~after.active).sum()), int((both & moved).sum())]
+    counts = comm.allreduce(counts).tolist()  # every rank, corners or not
+    row = dict(zip(("active", "entered", "left", "switched"), counts[1:]), error=err, factor=factor)
+    if counts[0] == 0:  # no contact corners on any rank
+        row["active"] = None
     return row
 
 

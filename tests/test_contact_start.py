@@ -85,3 +85,21 @@ def test_held_out_corners_are_not_converged_on():
     corners.holding = False
     later = narrow_phase(corners, np.full((n, 8, 3), 1e-6), [body])
     assert later.active.tolist() == [True, True, False] and later.held_out == 0
+
+
+def test_restart_with_the_first_contact_set_is_bit_for_bit(tmp_path):
+    """The last increment's contact set is in the checkpoint: a restarted run holds the same
+    corners at its next first iterate (the tutorial, examples/contact_cube)."""
+    import shutil
+
+    base = ROOT / "examples" / "contact_cube"
+    data = json.loads((base / "input_data.json").read_text())
+    data["Output Data"] = {"vtu data": "no", "vtk data": "no", "checkpoint every": 10}
+    data["Solver"]["first contact set"] = "last converged"
+    full = mpmx.run(data, base_dir=base, output_dir=tmp_path / "a", quiet=True)
+    ckpt = tmp_path / "a" / "checkpoint_10"
+    assert (ckpt / "contact_keys.npy").exists()
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    again = mpmx.run(data, base_dir=base, output_dir=tmp_path / "b", quiet=True, restart=tmp_path / "b" / "checkpoint_10")
+    assert again.summary == full.summary
+    assert [h.errors for h in again.increments] == [h.errors for h in full.increments]
