@@ -73,6 +73,11 @@ class ContactCorners:
     dynamic: float = 0.0
     gap_start: np.ndarray | None = None  # (nc,) signed gap at the step's start (dynamic) [m]
     conserving: bool = False  # dynamic: the discrete-gradient normal force, else the end-of-step one
+    #: (nc,) bool: the corners in contact at the end of the last step ("first contact set":
+    #: "last converged"); while ``holding`` (the first Newton iterate of the step, at zero or
+    #: at the prediction: :func:`mpmx.newton.newton`), every other corner is out of contact
+    start_set: np.ndarray | None = None
+    holding: bool = False
 
     @property
     def size(self) -> int:
@@ -194,6 +199,7 @@ class ContactState:
     #: ``f_T`` and the reported forces (:meth:`body_force`, :meth:`triangle_forces`,
     #: :attr:`average_force`) are the physical ones
     scale: float = 1.0
+    held_out: int = 0  # penetrating corners held out of contact (ContactCorners.start_set)
 
     @property
     def average_force(self) -> np.ndarray:
@@ -296,6 +302,7 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
     gap, normal = sd.gap, sd.normal
     B = sd.curvature()  # g dn/dx, zero on faces and flat features
     stiffness = np.zeros((nc, 3, 3))
+    held_out = 0
     if corners.dynamic and corners.conserving:  # the step-average (discrete-gradient) normal force
         if corners.gap_start is None:  # the corner against the body at the step's start pose
             corners.gap_start = _signed_distances(corners.X + corners.db, corners.body, bodies).gap
@@ -308,6 +315,9 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
                         - curv[:, None, None] * B[a])
     else:
         active = gap < 0.0
+        if corners.holding and corners.start_set is not None:
+            held_out = int(np.sum(active & ~corners.start_set))
+            active &= corners.start_set
         f_N = np.where(active, -corners.eps_N * gap, 0.0)
         eps = corners.eps_N[active, None, None]
         stiffness[active] = eps * normal[active, :, None] * normal[active, None, :] + eps * B[active]
@@ -335,7 +345,7 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
         force, stiffness = scale * force, scale * stiffness
     return ContactState(x=x, gap=gap, normal=normal, force=force, active=active, triangle=sd.triangle,
                         body=corners.body, f_T=f_T, slip=slip, stiffness=stiffness, feature=sd.feature,
-                        scale=scale)
+                        scale=scale, held_out=held_out)
 
 
 def dynamic_normal_force(eps_N: np.ndarray, gap_start: np.ndarray, gap: np.ndarray):
