@@ -55,7 +55,7 @@ def read_output(folder: str | os.PathLike) -> "Output":
 
 def run(config: str | os.PathLike | Mapping[str, Any], *, base_dir: str | os.PathLike | None = None,
         output_dir: str | os.PathLike | None = None, quiet: bool = False, comm=None,
-        restart: str | os.PathLike | None = None) -> "RunResult":
+        restart: str | os.PathLike | None = None, verbose: bool = False) -> "RunResult":
     """Run the problem ``config``: the path of an AMPSSIE-style ``input_data.json``, or a dict
     with the same blocks and keys (checked against the same schema, with the same messages).
 
@@ -64,7 +64,9 @@ def run(config: str | os.PathLike | Mapping[str, Any], *, base_dir: str | os.Pat
     overrides ``"Output Data"."output directory"``. ``quiet``: print nothing (log and progress
     line). ``comm``: the MPI communicator (default ``COMM_WORLD``). ``restart``: a
     ``checkpoint_<n>`` folder written by an earlier run of the same input (see
-    ``"checkpoint every"``) to continue from.
+    ``"checkpoint every"``) to continue from. ``verbose``: also log, after each Newton
+    iteration, the contact set's changes and the line search factor (always kept in
+    ``IncrementRecord.newton_trace``).
 
     Returns a :class:`mpmx.simulation.RunResult` (``result.table``: the per-increment history
     as a table). Raises :class:`mpmx.errors.InputError` on bad input (before any output is
@@ -81,7 +83,8 @@ def run(config: str | os.PathLike | Mapping[str, Any], *, base_dir: str | os.Pat
 
     comm = comm or MPI.COMM_WORLD
     with collective_errors(comm):
-        return simulate(loaded, output_dir=output_dir, quiet=quiet, comm=comm, restart=restart)
+        return simulate(loaded, output_dir=output_dir, quiet=quiet, comm=comm, restart=restart,
+                        verbose=verbose)
 
 
 def compare(config: str | os.PathLike | Mapping[str, Any], output_dir: str | os.PathLike | None = None,

@@ -2,7 +2,7 @@
 
 ::
 
-    mpmx run input_data.json [--output-dir DIR] [--quiet] [--restart output/checkpoint_<n>]
+    mpmx run input_data.json [--output-dir DIR] [--quiet] [--verbose] [--restart output/checkpoint_<n>]
     mpmx compare input_data.json [--report-dir DIR] [--fem-cells N|NX,NY,NZ] [--probe-depth D] [--quiet]
     mpmx --version
 
@@ -35,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--output-dir", metavar="DIR", default=None,
                      help="write the results here instead of the input's 'output directory'")
     run.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    run.add_argument("-v", "--verbose", action="store_true",
+                     help="also log, after each Newton iteration, the corners in contact, entering, "
+                          "leaving and switching their closest triangle, and the line search factor")
     run.add_argument("--restart", metavar="CHECKPOINT", default=None,
                      help="continue from a checkpoint folder (output/checkpoint_<n>) of this input")
     cmp_ = commands.add_parser(
@@ -78,7 +81,8 @@ def _run(args: argparse.Namespace) -> int:
                      n_cells=args.fem_cells, probe_depth=args.probe_depth)
         return EXIT_OK
     # mpmx.run validates the whole input before it imports the solver (and dolfinx)
-    mpmx.run(args.input, output_dir=args.output_dir, quiet=args.quiet, restart=args.restart)
+    mpmx.run(args.input, output_dir=args.output_dir, quiet=args.quiet, restart=args.restart,
+             verbose=args.verbose)
     return EXIT_OK
 
 

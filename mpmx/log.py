@@ -21,8 +21,10 @@ from mpi4py import MPI
 
 
 class RunLog:
-    def __init__(self, comm: MPI.Comm = MPI.COMM_WORLD, quiet: bool = False, stream=None):
+    def __init__(self, comm: MPI.Comm = MPI.COMM_WORLD, quiet: bool = False, stream=None,
+                 verbose: bool = False):
         self.enabled = (comm.rank == 0) and not quiet
+        self.verbose = verbose  # also the per-iteration contact trace (Newton diagnostics)
         self.stream = stream or sys.stdout
 
     def line(self, text: str = "", end: str = "\n") -> None:

@@ -313,7 +313,8 @@ def increment_record(model: Model, inc, increment: int, previous: IncrementRecor
     return record
 
 
-def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, restart=None) -> RunResult:
+def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, restart=None,
+             verbose: bool = False) -> RunResult:
     """Run the problem in ``config`` (from :func:`mpmx.config.load_config`) on ``comm``;
     ``restart``: a ``checkpoint_<n>`` folder of the same problem to continue from. Each step
     reuses the last step's freed arrays (:func:`mpmx.resources.keep_freed_memory`); the
@@ -323,10 +324,11 @@ def simulate(config: dict, output_dir=None, quiet: bool = False, comm=None, rest
 
     comm = comm or MPI.COMM_WORLD
     with keep_freed_memory(), progress_line(comm.rank, quiet) as progress:
-        return _simulate(config, output_dir, quiet, comm, restart, progress)
+        return _simulate(config, output_dir, quiet, comm, restart, progress, verbose)
 
 
-def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=None) -> RunResult:
+def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=None,
+              verbose: bool = False) -> RunResult:
     from mpmx.checkpoint import read_checkpoint, write_checkpoint
     from mpmx.config import deprecation_notes
     from mpmx.fem import LinearSolver
@@ -334,7 +336,7 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
 
     comm = comm or MPI.COMM_WORLD
     wall0 = time.perf_counter()
-    log = RunLog(comm, quiet=quiet)
+    log = RunLog(comm, quiet=quiet, verbose=verbose)
     solver_cfg = config["Solver"]
     model = build_model(config, comm)
     for note in deprecation_notes(config):

@@ -103,3 +103,21 @@ def test_restart_with_the_first_contact_set_is_bit_for_bit(tmp_path):
     again = mpmx.run(data, base_dir=base, output_dir=tmp_path / "b", quiet=True, restart=tmp_path / "b" / "checkpoint_10")
     assert again.summary == full.summary
     assert [h.errors for h in again.increments] == [h.errors for h in full.increments]
+
+
+def test_the_contact_trace_is_logged_only_when_verbose(tmp_path, capfd):
+    """The tutorial's log stays AMPSSIE's; ``verbose`` adds the contact trace after each Newton
+    iteration (the trace is in ``IncrementRecord.newton_trace`` either way)."""
+    src = ROOT / "examples" / "contact_cube"
+    d = json.loads((src / "input_data.json").read_text())
+    d["Solver"]["number of increments"] = 1
+    d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+    lines = {}
+    for verbose in (False, True):
+        r = mpmx.run(d, base_dir=src, output_dir=tmp_path / str(verbose), verbose=verbose)
+        lines[verbose] = [ln for ln in capfd.readouterr().out.splitlines() if ln.startswith("    contact:")]
+        trace = r.increments[0].newton_trace
+        assert trace and trace[-1]["active"] == 64
+    assert lines[False] == []
+    assert lines[True] == [f"    contact: {t['active']} corners in contact (+{t['entered']} -{t['left']}), "
+                           f"{t['switched']} switched triangle or feature" for t in trace]
