@@ -159,10 +159,11 @@ def test_main_passes_the_options_to_run(valid_input: Path, monkeypatch) -> None:
     calls = []
     monkeypatch.setattr(mpmx, "run", lambda *a, **k: calls.append((a, k)))
     assert cli.main(["run", str(valid_input), "--output-dir", "res", "--quiet"]) == 0
-    assert cli.main(["run", str(valid_input), "--restart", "output/checkpoint_5"]) == 0
-    assert calls == [((str(valid_input),), {"output_dir": "res", "quiet": True, "restart": None}),
+    assert cli.main(["run", str(valid_input), "--restart", "output/checkpoint_5", "-v"]) == 0
+    assert calls == [((str(valid_input),), {"output_dir": "res", "quiet": True, "restart": None,
+                                            "verbose": False}),
                      ((str(valid_input),), {"output_dir": None, "quiet": False,
-                                            "restart": "output/checkpoint_5"})]
+                                            "restart": "output/checkpoint_5", "verbose": True})]
 
 
 @pytest.mark.parametrize("exc, status, prefix", [
