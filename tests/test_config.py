@@ -316,6 +316,7 @@ def test_bad_input_names_the_key(tmp_path: Path, tutorial: dict, edit: Callable[
     edit(tutorial)
     found = problems(write_case(tmp_path, tutorial))
     assert any(line.startswith(expected) for line in found), found
+    assert all(line.count("expected one of") <= 1 for line in found), found  # the choices once
     assert not (tmp_path / "output").exists()
 
 

@@ -283,7 +283,8 @@ def _check_scalar(value: Any, key: Key) -> Any:
     if not isinstance(value, str):
         raise bad
     if key.kind == "choice" and value not in key.choices:
-        raise ValueError(f"{bad}{_suggest(value, key.choices)}")
+        hint = _suggest(value, key.choices)  # the choices are in ``bad`` already
+        raise ValueError(f"{bad}{hint if hint.startswith(';') else ''}")
     if key.kind == "path":
         if not value.strip() or not value.lower().endswith(key.suffix.lower()):
             raise bad
