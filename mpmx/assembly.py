@@ -187,6 +187,33 @@ def material_update(state: GimpState, materials, dF: np.ndarray, sel: np.ndarray
     return F, J_real, be, tau, sigma, A, deps_p
 
 
+def internal_force(d: np.ndarray, gradx: np.ndarray, v: np.ndarray, sigma: np.ndarray,
+                   num_dofs: int) -> np.ndarray:
+    """(num_dofs,) f_int = sum_p v_p sigma_p grad_x S of GIMPs with dofs ``d`` (m, s, 3),
+    spatial basis gradients ``gradx`` (m, s, 3), current volumes ``v`` (m,) [m^3] and Cauchy
+    stresses ``sigma`` (m, 3, 3) [Pa] [N]."""
+    return np.bincount(d.ravel(), minlength=num_dofs,
+                       weights=(gradx @ (v[:, None, None] * sigma).transpose(0, 2, 1)).ravel())
+
+
+def volume_tangent(A: np.ndarray, sigma: np.ndarray, v: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """(m, 3, 3, 3, 3) the spatial tangent times the volume, a_ijkl = v (A_ijkl / J -
+    sigma_il delta_jk), from A = d tau / d grad_x du (m, 3, 3, 3, 3) [Pa]."""
+    a = A * (v / J)[:, None, None, None, None]
+    for j in range(3):
+        a[:, :, j, j, :] -= v[:, None, None] * sigma
+    return a
+
+
+def element_matrices(gradx: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """(m, s, s, 9) Ke[p, s, t, (i, k)] = sum_jl gradx[p, s, j] a[p, i, j, k, l] gradx[p, t, l]
+    [N/m]: the GIMPs' stiffness blocks from ``gradx`` (m, s, 3) and :func:`volume_tangent`."""
+    m, s, _ = gradx.shape
+    a_jlik = a.transpose(0, 2, 4, 1, 3).reshape(m, 3, 27)
+    T = (gradx @ a_jlik).reshape(m, s, 3, 9)  # [p, s, l, (i, k)]
+    return (gradx[:, None] @ T).reshape(m, s, s, 9)
+
+
 class StepSystem:
     """Everything fixed during one load step on one rank; :meth:`evaluate` gives this rank's
     share of r and K for a ``du``.
@@ -539,24 +566,16 @@ class StepSystem:
                 J_stress = J / det_dF * fb.J_bar[idx]
             else:
                 J_stress = J
-            f_int += np.bincount(d.ravel(), minlength=self.num_dofs,
-                                 weights=(gradx @ (v[:, None, None] * sigma).transpose(0, 2, 1)).ravel())
+            f_int += internal_force(d, gradx, v, sigma, self.num_dofs)
             if data is None:
                 return
-            m, s, _ = gradx.shape
-            # spatial tangent times volume, a_ijkl = v (A_ijkl / J - sigma_il delta_jk)
-            a = A * (v / J_stress)[:, None, None, None, None]
-            for j in range(3):
-                a[:, :, j, j, :] -= v[:, None, None] * sigma
+            a = volume_tangent(A, sigma, v, J_stress)
             if fb is not None:  # F-bar: the deviatoric-only response to the GIMP's own dilation
                 B = np.einsum("pijkk->pij", A) * (v / J_stress)[:, None, None] / 3.0  # v0 A_ijkk / 3
                 for k in range(3):
                     a[:, :, :, k, k] -= B
                 fb.add_h(g, sl, gradx, B)
-            # Ke[p, s, t, (i, k)] = sum_jl gradx[p, s, j] a[p, i, j, k, l] gradx[p, t, l]
-            a_jlik = a.transpose(0, 2, 4, 1, 3).reshape(m, 3, 27)
-            T = (gradx @ a_jlik).reshape(m, s, 3, 9)  # [p, s, l, (i, k)]
-            Ke = (gradx[:, None] @ T).reshape(m, -1)  # [p, (s, t, i, k)]
+            Ke = element_matrices(gradx, a).reshape(len(gradx), -1)  # [p, (s, t, i, k)]
             # sum the matrices of GIMPs sharing a stencil (sorted by anchor), then scatter
             anchor, Ke = sum_runs(Ke, self._anchor_node(g.anchor[sl]))
             slots = self._slots(anchor, g.offsets)

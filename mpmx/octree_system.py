@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from mpmx.assembly import TrialState, material_update
+from mpmx.assembly import TrialState, element_matrices, internal_force, material_update, volume_tangent
 from mpmx.contact.penalty import ContactCorners
 from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid
@@ -468,17 +468,10 @@ class OctreeStepSystem:
             det_dF, dF_inv = det_inv3(dF)
             v = self.state.v[idx] * det_dF
             gradx = gradS @ dF_inv
-            f_int += np.bincount(d.ravel(), minlength=self.num_dofs,
-                                 weights=(gradx @ (v[:, None, None] * sigma).transpose(0, 2, 1)).ravel())
+            f_int += internal_force(d, gradx, v, sigma, self.num_dofs)
             if data is None:
                 return
-            m, s, _ = gradx.shape
-            a = A * (v / J)[:, None, None, None, None]
-            for j in range(3):
-                a[:, :, j, j, :] -= v[:, None, None] * sigma
-            a_jlik = a.transpose(0, 2, 4, 1, 3).reshape(m, 3, 27)
-            Tm = (gradx @ a_jlik).reshape(m, s, 3, 9)
-            Ke = (gradx[:, None] @ Tm).reshape(m, s, s, 9)
+            Ke = element_matrices(gradx, volume_tangent(A, sigma, v, J))
             slots = self.slots(nodes[:, :, None], nodes[:, None, :])
             data += np.bincount(slots.ravel(), weights=Ke.ravel(), minlength=data.size)
 
