@@ -31,7 +31,6 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-import basix
 import dolfinx
 import dolfinx.fem
 import dolfinx.fem.petsc
@@ -40,7 +39,7 @@ import dolfinx.nls.petsc
 import ufl
 
 from mpmx.errors import SolverError, StepFailure
-from mpmx.fem.reference import _Problem, piola_and_tangent
+from mpmx.fem.reference import _Problem, quadrature_material
 from mpmx.forms import reference as forms
 from mpmx.materials.hencky import Hencky, hencky_update
 
@@ -131,7 +130,7 @@ def solve_sphere_indentation(problem: SphereBlock, grading: Grading, kappa: floa
     mesh (serial), interpolated as the first guess of a single increment to the end (the
     problem is conservative), cut in halves from zero if Newton fails from there."""
     mesh, n, axes = _graded_mesh(comm, problem, grading)
-    tdim, fdim = 3, 2
+    fdim = 2
     V = dolfinx.fem.VectorFunctionSpace(mesh, ("Lagrange", 1))
     u = dolfinx.fem.Function(V)
     v, du = ufl.TestFunction(V), ufl.TrialFunction(V)
@@ -146,29 +145,7 @@ def solve_sphere_indentation(problem: SphereBlock, grading: Grading, kappa: floa
     # ---- material: the quadrature path of the FEM twin
     model = Hencky(E=problem.E, nu=problem.nu)
     dx = forms.measure(mesh)
-    pts, _ = basix.make_quadrature(basix.CellType.hexahedron, forms.QUADRATURE_DEGREE)
-    cmap = mesh.topology.index_map(tdim)
-    n_cells = cmap.size_local + cmap.num_ghosts
-    all_cells = np.arange(n_cells, dtype=np.int32)
-    npts = len(pts)
-    F_expr = dolfinx.fem.Expression(forms.deformation_gradient(u), pts)
-    I_all = np.broadcast_to(np.eye(3), (n_cells * npts, 3, 3)).copy()
-    eP, eC, _ = forms.quadrature_elements(mesh.ufl_cell())
-    VP, VC = dolfinx.fem.FunctionSpace(mesh, eP), dolfinx.fem.FunctionSpace(mesh, eC)
-    P_q, C_q = dolfinx.fem.Function(VP), dolfinx.fem.Function(VC)
-    order_P = VP.dofmap.list.array.reshape(n_cells, npts).ravel()
-    order_C = VC.dofmap.list.array.reshape(n_cells, npts).ravel()
-    R_mat, J_mat = forms.quadrature_forms(u, P_q, C_q, dx=dx)
-
-    def update():
-        Fg = F_expr.eval(all_cells).reshape(-1, 3, 3)
-        Jg = np.linalg.det(Fg)
-        if np.any(Jg <= 0.0):
-            raise StepFailure("inverted element (det F <= 0 at a Gauss point)")
-        _, tau, _, A = hencky_update(model, Fg, I_all, Jg, tangent=True)
-        P, dPdF = piola_and_tangent(Fg, tau, A)
-        P_q.x.array.reshape(-1, 9)[order_P] = P.reshape(-1, 9)
-        C_q.x.array.reshape(-1, 81)[order_C] = dPdF.reshape(-1, 81)
+    R_mat, J_mat, update = quadrature_material(u, model, hencky_update, dx=dx)
 
     # ---- contact: penalty on the top face against the exact sphere
     top = dolfinx.mesh.locate_entities_boundary(mesh, fdim, lambda x: np.abs(x[2] - problem.D) < tol)

@@ -225,6 +225,40 @@ def _in_triangles(xy: np.ndarray, tris: np.ndarray, tol: float) -> np.ndarray:
     return inside
 
 
+def quadrature_material(u, model, kernel, body_force=None, traction=None, ds=None, dx=None):
+    """The quadrature path of a material UFL cannot write: ``(R, Jac, update)``, the residual
+    and Jacobian of :func:`mpmx.forms.reference.quadrature_forms` and ``update()``, which fills
+    their first Piola stress and tangent at the Gauss points of every local cell from ``u``
+    with mpmx's ``kernel`` (e.g. :func:`mpmx.materials.hencky.hencky_update`) for ``model``;
+    raises :class:`~mpmx.errors.StepFailure` on an inverted Gauss point. Loads as in
+    :func:`~mpmx.forms.reference.external_work`."""
+    mesh = u.function_space.mesh
+    pts, _ = basix.make_quadrature(basix.CellType.hexahedron, forms.QUADRATURE_DEGREE)
+    cmap = mesh.topology.index_map(mesh.topology.dim)
+    n_cells, npts = cmap.size_local + cmap.num_ghosts, len(pts)
+    cells = np.arange(n_cells, dtype=np.int32)
+    F_expr = dolfinx.fem.Expression(forms.deformation_gradient(u), pts)
+    identity = np.broadcast_to(np.eye(3), (n_cells * npts, 3, 3)).copy()
+    eP, eC, _ = forms.quadrature_elements(mesh.ufl_cell())
+    VP, VC = dolfinx.fem.FunctionSpace(mesh, eP), dolfinx.fem.FunctionSpace(mesh, eC)
+    P_q, C_q = dolfinx.fem.Function(VP), dolfinx.fem.Function(VC)
+    order_P = VP.dofmap.list.array.reshape(n_cells, npts).ravel()
+    order_C = VC.dofmap.list.array.reshape(n_cells, npts).ravel()
+    R, Jac = forms.quadrature_forms(u, P_q, C_q, body_force, traction, ds, dx)
+
+    def update():
+        Fg = F_expr.eval(cells).reshape(-1, 3, 3)
+        Jg = np.linalg.det(Fg)
+        if np.any(Jg <= 0.0):
+            raise StepFailure("inverted element (det F <= 0 at a Gauss point)")
+        _, tau, _, A = kernel(model, Fg, identity, Jg, tangent=True)
+        P, dPdF = piola_and_tangent(Fg, tau, A)
+        P_q.x.array.reshape(-1, 9)[order_P] = P.reshape(-1, 9)
+        C_q.x.array.reshape(-1, 81)[order_C] = dPdF.reshape(-1, 81)
+
+    return R, Jac, update
+
+
 class _Problem(dolfinx.fem.petsc.NonlinearProblem):
     """NonlinearProblem with a material update before every assembly and a residual history."""
 
@@ -450,22 +484,7 @@ def solve_reference(config: dict, n_cells=None, increments=None, comm=MPI.COMM_W
         lam_c = dolfinx.fem.Constant(mesh, PETSc.ScalarType(lam_))
         R, Jac = forms.neohookean_forms(u, mu_c, lam_c, body_force, t_vec, ds, dx)
     else:
-        eP, eC, _ = forms.quadrature_elements(mesh.ufl_cell())
-        VP, VC = dolfinx.fem.FunctionSpace(mesh, eP), dolfinx.fem.FunctionSpace(mesh, eC)
-        P_q, C_q = dolfinx.fem.Function(VP), dolfinx.fem.Function(VC)
-        order_P = VP.dofmap.list.array.reshape(n_local_cells, npts).ravel()
-        order_C = VC.dofmap.list.array.reshape(n_local_cells, npts).ravel()
-        R, Jac = forms.quadrature_forms(u, P_q, C_q, body_force, t_vec, ds, dx)
-
-        def update():
-            Fg = F_expr.eval(all_cells).reshape(-1, 3, 3)
-            Jg = np.linalg.det(Fg)
-            if np.any(Jg <= 0.0):
-                raise StepFailure("inverted element (det F <= 0 at a Gauss point)")
-            _, tau, _, A = kernel(model, Fg, I_all, Jg, tangent=True)
-            P, dPdF = piola_and_tangent(Fg, tau, A)
-            P_q.x.array.reshape(-1, 9)[order_P] = P.reshape(-1, 9)
-            C_q.x.array.reshape(-1, 81)[order_C] = dPdF.reshape(-1, 81)
+        R, Jac, update = quadrature_material(u, model, kernel, body_force, t_vec, ds, dx)
 
     problem = _Problem(R, u, bcs, Jac, update=update)
     solver = dolfinx.nls.petsc.NewtonSolver(comm, problem)
