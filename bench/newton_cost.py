@@ -33,7 +33,7 @@ The machine is shared (2 cores): the two runs of a case follow each other, and t
 only comparable within a case.
 
 Run: .venv/bin/python bench/newton_cost.py [--cases sphere footing cube32] [--baseline TREE]
-     [--before sphere=mumps] [--after sphere=mumps-reuse]
+     [--before sphere=mumps] [--after sphere=mumps-reuse] [--after-solver CASE=JSON]
 """
 from __future__ import annotations
 
@@ -200,6 +200,9 @@ def main(argv=None) -> None:
     ap.add_argument("--cases", nargs="+", default=list(CASES[:3]), choices=CASES)
     ap.add_argument("--before", nargs="*", default=[], help="case=solver, e.g. sphere=mumps")
     ap.add_argument("--after", nargs="*", default=[], help="case=solver (default auto)")
+    ap.add_argument("--after-solver", nargs="*", default=[], metavar="CASE=JSON",
+                    help="Solver keys of the 'after' run, e.g. sphere20k='{\"predictor\": \"extrapolate\", "
+                         "\"first contact set\": \"last converged\"}' (default: this version's)")
     ap.add_argument("--json", help="write every run's numbers here")
     ap.add_argument("--baseline", metavar="TREE",
                     help="also run the main before issue 15 from this source tree (a worktree of "
@@ -210,6 +213,7 @@ def main(argv=None) -> None:
         return worker(*args.worker)
     before = dict(BEFORE, **dict(item.split("=", 1) for item in args.before))
     after = dict(AFTER, **dict(item.split("=", 1) for item in args.after))
+    after_solver = dict(AFTER_SOLVER, **{k: json.loads(v) for k, v in (item.split("=", 1) for item in args.after_solver)})
     rows, results = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -217,7 +221,7 @@ def main(argv=None) -> None:
             path = INPUTS[case](folder)
             base = run(path, "base", folder, tree=args.baseline) if args.baseline else None
             ref = run(path, before[case], folder, BEFORE_SOLVER)
-            new = run(path, after[case], folder, AFTER_SOLVER[case])
+            new = run(path, after[case], folder, after_solver[case])
             results[case] = {"before": ref, "after": new, "base": base}
             for label, r in (("base", base), ("before", ref), ("after", new)):
                 if r is not None:
