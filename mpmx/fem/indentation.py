@@ -121,12 +121,10 @@ def _graded_mesh(comm, problem: SphereBlock, grading: Grading):
 
 def solve_sphere_indentation(problem: SphereBlock, grading: Grading, kappa: float, increments: int = 2,
                              comm=MPI.COMM_WORLD, rtol: float = 1e-10,
-                             linear_solver: str = "mumps",
                              start: IndentationResult | None = None) -> IndentationResult:
     """Solve the indentation on the graded mesh with penalty ``kappa`` [Pa/m]; ``increments``
     equal steps of the sphere's displacement (the problem is conservative: the end state does
-    not depend on them). ``linear_solver``: ``"mumps"`` or ``"gamg"`` (CG with smoothed
-    aggregation and the rigid-body modes as near-null space). ``start``: the result of a coarser
+    not depend on them); each Newton step is solved by MUMPS. ``start``: the result of a coarser
     mesh (serial), interpolated as the first guess of a single increment to the end (the
     problem is conservative), cut in halves from zero if Newton fails from there."""
     mesh, n, axes = _graded_mesh(comm, problem, grading)
@@ -170,7 +168,10 @@ def solve_sphere_indentation(problem: SphereBlock, grading: Grading, kappa: floa
     solver.max_it = 30
     solver.error_on_nonconvergence = False
     solver.report = False
-    _set_linear_solver(solver, V, linear_solver)
+    ksp = solver.krylov_solver
+    ksp.setType("preonly")
+    ksp.getPC().setType("lu")
+    ksp.getPC().setFactorSolverType("mumps")
 
     ends, forces, iterations = [], [], []
     target = np.linspace(0.0, problem.d, increments + 1)[1:]
@@ -219,50 +220,6 @@ def solve_sphere_indentation(problem: SphereBlock, grading: Grading, kappa: floa
         nodal_u[ijk[0], ijk[1], ijk[2]] = u.x.array.reshape(-1, 3)[: len(X_nodes)]
     return IndentationResult(force=forces, indentation=ends, contact_radius=float(np.sqrt(4.0 * area / np.pi)),
                              cells=n, dofs=int(dofs), iterations=iterations, axes=axes, nodal_u=nodal_u)
-
-
-def _set_linear_solver(solver, V, kind: str) -> None:
-    ksp = solver.krylov_solver
-    pc = ksp.getPC()
-    if kind == "mumps":
-        ksp.setType("preonly")
-        pc.setType("lu")
-        pc.setFactorSolverType("mumps")
-        return
-    if kind != "gamg":
-        raise ValueError(f"linear_solver must be 'mumps' or 'gamg', got {kind!r}")
-    ksp.setType("cg")
-    ksp.setTolerances(rtol=1e-12, atol=0.0, max_it=2000)
-    pc.setType("gamg")
-    x = V.tabulate_dof_coordinates()
-    n_local = V.dofmap.index_map.size_local
-    x = x[:n_local]
-    basis = []
-    for mode in range(6):
-        vec = np.zeros((n_local, 3))
-        if mode < 3:
-            vec[:, mode] = 1.0
-        else:
-            a = mode - 3
-            e = np.zeros(3)
-            e[a] = 1.0
-            vec[:] = np.cross(e, x)
-        basis.append(vec.ravel())
-    vecs = []
-    for b in basis:
-        w = solver.A.createVecLeft()
-        w.array[:] = b
-        vecs.append(w)
-    ns = PETSc.NullSpace().create(vectors=_orthonormal(vecs))
-    solver.A.setNearNullSpace(ns)
-
-
-def _orthonormal(vecs):
-    for i, v in enumerate(vecs):
-        for w in vecs[:i]:
-            v.axpy(-v.dot(w), w)
-        v.normalize()
-    return vecs
 
 
 def extrapolate_penalty(f1: float, kappa1: float, f2: float, kappa2: float) -> float:
