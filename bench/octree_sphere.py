@@ -220,13 +220,14 @@ def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, r
     return out
 
 
-#: the --cost rows: label -> (adaptivity, h, base); the first is the reference (compiled uniform);
+#: the --cost rows: label -> (adaptivity, h, base, refinement layers, whether the first round
+#: also runs the whole case for k_run); the first is the reference (compiled uniform);
 #: "uniform h" (4096 GIMPs) is the compiled uniform path at about the refined octrees' size
-COST_CASES = {"uniform h/2": ("none", H / 2, None),
-              "uniform h": ("none", H, None),
-              "uniform h/2 as an octree": ("uniform", H / 2, None),
-              "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H),
-              "octree h/16 (base 2h)": ("rigid body surface", H / 16, 2 * H)}
+COST_CASES = {"uniform h/2": ("none", H / 2, None, 0, True),
+              "uniform h": ("none", H, None, 0, True),
+              "uniform h/2 as an octree": ("uniform", H / 2, None, 0, True),
+              "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H, 0, True),
+              "octree h/16 (base 2h)": ("rigid body surface", H / 16, 2 * H, 0, True)}
 #: with --cost-layers: the octree that meets the accuracy goal against the uniform mesh of its
 #: dx refined (whose whole run, 1955 s, is not repeated for k_run: its k_run is left out)
 LAYER_COST_CASES = {"uniform h/4": ("none", H / 4, None, 0, False),
@@ -237,9 +238,7 @@ def cost_table(folder: Path, rounds: int = 5, layers: bool = False) -> None:
     """Prints the per-GIMP cost table: each case in its own process, ``rounds`` times in turn
     (the machine is shared: the medians over the rounds), the uniform compiled path measured in
     the same run as the reference of the ratios; with ``layers`` also LAYER_COST_CASES."""
-    cases = {label: (*c, 0, True) for label, c in COST_CASES.items()}
-    if layers:
-        cases.update(LAYER_COST_CASES)
+    cases = dict(COST_CASES, **(LAYER_COST_CASES if layers else {}))
     runs = {label: [] for label in cases}
     for r in range(rounds):
         for label, (ad, h, base, n_layers, count) in cases.items():

@@ -150,7 +150,7 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
         log.iteration(it, err, dt, solve_time)
         trace.append(contact_changes(comm, last_contact, contact, err, factor))
         last_contact, factor = contact, None
-        if trace[-1]["active"] is not None and getattr(log, "verbose", False):
+        if trace[-1]["active"] is not None and log.verbose:
             log.line(contact_line(trace[-1]))
         floor = contact_roundoff(comm, system, contact)
         held = comm.allreduce(contact.held_out if contact is not None else 0)

@@ -147,8 +147,8 @@ def _refine_around_bodies(tree: Octree, bodies: list, buffer: float, layers: int
 
 def _leaf_hits(tree: Octree, leaves: np.ndarray, body, buffer: float, layers: int = 0) -> np.ndarray:
     """(k,) bool: the surface of ``body`` passes through the ``leaves`` (k,) or lies within
-    ``buffer`` [m] plus ``layers`` of their widths of them (:func:`_refine_around_bodies`). The signed distance g is
-    1-Lipschitz: a leaf whose centre is farther than half its diagonal from the surface
+    ``buffer`` [m] plus ``layers`` of their widths of them (:func:`_refine_around_bodies`).
+    The signed distance g is 1-Lipschitz: a leaf whose centre is farther than half its diagonal from the surface
     (|g| > sqrt(3) s / 2) has the centre's sign at all its corners (no crossing), so only the
     others' corners are measured."""
     size = tree.sizes()[leaves]

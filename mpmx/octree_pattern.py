@@ -27,6 +27,18 @@ def _incidence(f, cliques, clique_ptr):
 
 
 @_njit
+def _visit(j, r, mark, indices, start, m, fill):
+    """Column ``j`` of row ``r``: the row's m-th new column unless ``mark`` has it already (then
+    written at ``indices[start + m]`` when ``fill``); returns the row's new column count."""
+    if mark[j] == r:
+        return m
+    mark[j] = r
+    if fill:
+        indices[start + m] = j
+    return m + 1
+
+
+@_njit
 def block_pattern(f, cliques, clique_ptr, extra_ptr, extra_cols):
     """The block pattern (CSR ``indptr`` (f + 1,), ``indices``, columns ascending per row) of
     the diagonal, every pair of nodes within a clique (clique c: ``cliques[clique_ptr[c]:
@@ -54,20 +66,10 @@ def block_pattern(f, cliques, clique_ptr, extra_ptr, extra_cols):
             for t in range(inc_ptr[r], inc_ptr[r + 1]):
                 c = inc[t]
                 for i in range(clique_ptr[c], clique_ptr[c + 1]):
-                    j = cliques[i]
-                    if mark[j] != r:
-                        mark[j] = r
-                        if sweep == 1:
-                            indices[start + m] = j
-                        m += 1
+                    m = _visit(cliques[i], r, mark, indices, start, m, sweep == 1)
             if extra_ptr.size > 1:
                 for t in range(extra_ptr[r], extra_ptr[r + 1]):
-                    j = extra_cols[t]
-                    if mark[j] != r:
-                        mark[j] = r
-                        if sweep == 1:
-                            indices[start + m] = j
-                        m += 1
+                    m = _visit(extra_cols[t], r, mark, indices, start, m, sweep == 1)
             if sweep == 0:
                 indptr[r + 1] = m
             else:
