@@ -24,15 +24,14 @@ base cells away from the contact stiffen the block. ``--layers``: the octree h/4
 2, 3 and 5 `refinement layers` (base 2h), and 2 (base h). ``--facets``: the octree h/8 with
 icospheres of 5 and 7 subdivisions, extrapolated to the exact sphere (``FACET_FACTOR``).
 
-``--cost``: the per-GIMP cost of a load step on the octree path against the compiled uniform
-path (issue 14's target: at most 1.5x): the step setup and one Newton evaluation (residual and
-tangent) per GIMP, on the same uniform mesh (``adaptivity`` `uniform` against `none`) and on
-refined octrees, and the cost of a step of k = 1, 5 and the run's evaluations per increment;
-then the contact work per contact corner (the refined octrees hold several corners per GIMP,
-the uniform meshes a tenth of one) and the rest of the evaluation per GIMP, against the uniform
-path's; and the compiled uniform path at h (4096 GIMPs, about the refined octrees' size: the
-fixed cost of a step weighs more per GIMP on a small mesh).
-Each case runs in its own process, N (default 5) rounds in turn; the table has the medians, and
+``--cost``: the per-GIMP cost of a run on the octree path against the compiled uniform path
+(issue 14's target: at most 1.5x): each case's whole run, the time of everything but the
+linear solves and the output per GIMP and increment, with the contact corners' clearance
+(:mod:`mpmx.contact.clearance`) and with every corner queried in every evaluation; on the same
+uniform mesh (``adaptivity`` `uniform` against `none`), on refined octrees and on the octree
+that meets the accuracy goal (4 layers); the compiled uniform path at h (4096 GIMPs) shows the
+fixed cost of a step on a small mesh.
+Each case runs in its own process, N (default 3) rounds in turn; the table has the medians, and
 the ratios are the medians over the rounds of the ratio within a round (the load of a shared
 machine changes from one minute to the next).
 """
@@ -169,143 +168,90 @@ def dof_count(name: str, folder: Path) -> int:
     return int(setup.system.num_dofs)
 
 
-def evaluate_cost(adaptivity: str, h: float, base: float | None, folder: Path, repeat: int = 5,
-                  count_iterations: bool = False, layers: int = 0) -> dict:
-    """Microseconds per GIMP of the first step's setup (warm: the median of ``repeat`` setups)
-    and of one evaluation (stress, r and K at du = 0, the median of ``repeat``); with
-    ``count_iterations``, also the Newton evaluations per increment of the whole run (its
-    residual evaluations: iterations + 1, averaged over the increments)."""
+#: the phases of a run that are not the linear solves or the output (mpmx.run's timings)
+SOLVE_PHASES = ("solve", "output")
+
+
+def run_cost(adaptivity: str, h: float, base: float | None, folder: Path, layers: int = 0,
+             clearance: bool = True) -> dict:
+    """The whole run of a case, timed by phase: the time of everything but the linear solves
+    and the output per GIMP and increment (``us_per_gimp_increment``: the GIMPs of each
+    increment, splits included, summed over the increments), the contact phase's share of it,
+    the Newton evaluations and the force. ``clearance`` False: every contact corner is
+    queried in every evaluation (:mod:`mpmx.contact.clearance`, the baseline)."""
     import mpmx
-    from mpi4py import MPI
+    from mpmx.contact import clearance as clearance_module
 
-    from mpmx.log import RunLog
-    from mpmx.model import build_model
-    from mpmx.simulation import setup_step
-
+    clearance_module.ENABLED = clearance
     cfg = mpmx.load_config(config(folder, h, adaptivity, base, layers=layers), base_dir=folder)
-    model = build_model(cfg, MPI.COMM_SELF)
-    log = RunLog(MPI.COMM_SELF, quiet=True)
-    setup_step(model, 0.25, 0.25, log)  # warm: numba's cache loads, the sphere's BVH
-    model.timer.reset()
-    t_setup = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        setup = setup_step(model, 0.25, 0.25, log)
-        t_setup.append(time.perf_counter() - t0)
-    phases = {k: round(1e6 * v / repeat / model.state.size, 3) for k, v in model.timer.totals.items()}
-    system = setup.system
-    du = np.zeros(system.num_dofs)
-    system.evaluate(du)[3].destroy()  # warm (JIT, caches)
-    t_eval, t_contact = [], []
-    for _ in range(repeat):
-        model.timer.reset()
-        t0 = time.perf_counter()
-        K = system.evaluate(du)[3]
-        t_eval.append(time.perf_counter() - t0)
-        t_contact.append(model.timer.totals.get("contact", 0.0))
-        K.destroy()
-    n = model.state.size
-    corners = system.corners.size if system.corners is not None else 0
-    out = {"gimps": n, "dofs": system.num_dofs, "setup_us": 1e6 * float(np.median(t_setup)) / n,
-           "eval_us": 1e6 * float(np.median(t_eval)) / n, "phases": phases, "corners": corners,
-           # the evaluation's contact phase (narrow phase, corner forces and stiffness) per corner
-           "contact_us_corner": 1e6 * float(np.median(t_contact)) / max(corners, 1),
-           "eval_rest_us": 1e6 * float(np.median(np.subtract(t_eval, t_contact))) / n,
-           # the setup's contact phase (broad phase, the corners' cells and basis) per corner
-           "setup_contact_us_corner": phases.get("contact", 0.0) * n / max(corners, 1)}
-    if count_iterations:
-        result = mpmx.run(cfg, output_dir=folder / "out", quiet=True)
-        out["evals_per_step"] = float(np.mean([len(r.errors) for r in result.increments]))
-        out["force"] = -float(result.increments[-1].contact_force[2])
-    return out
+    t0 = time.perf_counter()
+    result = mpmx.run(cfg, output_dir=folder / "out", quiet=True)
+    wall = time.perf_counter() - t0
+    timings = result.timings
+    work = sum(v for k, v in timings.items() if k not in SOLVE_PHASES)
+    gimp_increments = sum(r.gimps for r in result.increments)
+    return {"gimps": int(result.increments[-1].gimps), "gimp_increments": int(gimp_increments),
+            "evaluations": int(sum(len(r.errors) for r in result.increments)),
+            "us_per_gimp_increment": 1e6 * work / gimp_increments, "contact_share": timings.get("contact", 0.0) / work,
+            "solve_s": timings.get("solve", 0.0), "wall": wall, "force": -float(result.increments[-1].contact_force[2])}
 
 
-#: the --cost rows: label -> (adaptivity, h, base, refinement layers, whether the first round
-#: also runs the whole case for k_run); the first is the reference (compiled uniform);
-#: "uniform h" (4096 GIMPs) is the compiled uniform path at about the refined octrees' size
-COST_CASES = {"uniform h/2": ("none", H / 2, None, 0, True),
-              "uniform h": ("none", H, None, 0, True),
-              "uniform h/2 as an octree": ("uniform", H / 2, None, 0, True),
-              "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H, 0, True),
-              "octree h/16 (base 2h)": ("rigid body surface", H / 16, 2 * H, 0, True)}
-#: with --cost-layers: the octree that meets the accuracy goal against the uniform mesh of its
-#: dx refined (whose whole run, 1955 s, is not repeated for k_run: its k_run is left out)
-LAYER_COST_CASES = {"uniform h/4": ("none", H / 4, None, 0, False),
-                    "octree h/4 (base 2h), 4 layers": ("rigid body surface", H / 4, 2 * H, 4, True)}
+#: the --cost rows: label -> (adaptivity, h, base, refinement layers); the first is the
+#: reference (compiled uniform); "uniform h" (4096 GIMPs) is the compiled uniform path at
+#: about the size of the refined octrees without layers (the fixed cost of a step weighs more
+#: per GIMP on a small mesh); the last is the octree that meets the accuracy goal
+COST_CASES = {"uniform h/2": ("none", H / 2, None, 0),
+              "uniform h": ("none", H, None, 0),
+              "uniform h/2 as an octree": ("uniform", H / 2, None, 0),
+              "octree h/8 (base 2h)": ("rigid body surface", H / 8, 2 * H, 0),
+              "octree h/16 (base 2h)": ("rigid body surface", H / 16, 2 * H, 0),
+              "octree h/4 (base 2h), 4 layers": ("rigid body surface", H / 4, 2 * H, 4)}
 
 
-def cost_table(folder: Path, rounds: int = 5, layers: bool = False) -> None:
-    """Prints the per-GIMP cost table: each case in its own process, ``rounds`` times in turn
-    (the machine is shared: the medians over the rounds), the uniform compiled path measured in
-    the same run as the reference of the ratios; with ``layers`` also LAYER_COST_CASES."""
-    cases = dict(COST_CASES, **(LAYER_COST_CASES if layers else {}))
-    runs = {label: [] for label in cases}
+def cost_table(folder: Path, rounds: int = 3) -> None:
+    """Prints the per-GIMP cost table: each case's whole run in its own process, with the
+    clearance of the contact corners and without it, ``rounds`` times in turn (the machine is
+    shared: medians over the rounds), the compiled uniform h/2 path of the same round the
+    reference of the ratios."""
+    runs = {(label, on): [] for label in COST_CASES for on in (True, False)}
     for r in range(rounds):
-        for label, (ad, h, base, n_layers, count) in cases.items():
-            proc = subprocess.run([sys.executable, __file__, "--cost-worker", ad, str(h), str(base), str(folder),
-                                   "1" if r == 0 and count else "0", str(n_layers)], capture_output=True, text=True)
-            if proc.returncode != 0:
-                print(f"{label}: failed\n{proc.stderr[-2000:]}")
-                continue
-            runs[label].append(json.loads(proc.stdout.strip().splitlines()[-1]))
-            print(f"  cost {label} (round {r + 1}): {runs[label][-1]}", file=sys.stderr, flush=True)
-    med = {}
-    for label, rs in runs.items():
-        if rs:
-            med[label] = dict(rs[0], setup_us=float(np.median([c["setup_us"] for c in rs])),
-                              eval_us=float(np.median([c["eval_us"] for c in rs])))
-    ref_runs = runs.get("uniform h/2", [])
-    print(f"\nper-GIMP cost of the first step, medians of {rounds} rounds (setup: refinement, basis, "
-          "reduction, contact search, ghost, pattern; evaluation: stress, r and K at du = 0; a step of "
-          "k evaluations: setup + k evaluations, the linear solves left out; ratio: the median over the "
-          "rounds of the ratio to the compiled uniform path in the same round, at the same k; k_run: "
-          "the run's residual evaluations per increment)\n")
-    print("| mesh | path | GIMPs | dofs | setup [µs/GIMP] | evaluation [µs/GIMP] | k_run "
-          "| step k=1 [µs/GIMP] | k=5 | k=k_run |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for label, c in med.items():
-        k_run = c.get("evals_per_step", float("nan"))
-        cells = []
-        for k in (1.0, 5.0, k_run):
-            cost = c["setup_us"] + k * c["eval_us"]
-            ratio = np.median([(a["setup_us"] + k * a["eval_us"]) / (b["setup_us"] + k * b["eval_us"])
-                               for a, b in zip(runs[label], ref_runs)]) if ref_runs else float("nan")
-            cells.append(f"{cost:.2f} ({ratio:.2f}x)")
-        path = "compiled uniform" if cases[label][0] == "none" else "octree"
-        print(f"| {label} | {path} | {c['gimps']} | {c['dofs']} | {c['setup_us']:.2f} | {c['eval_us']:.2f} | "
-              f"{k_run:.2f} | " + " | ".join(cells) + " |")
-    contact_table(runs, med)
+        for label, (ad, h, base, n_layers) in COST_CASES.items():
+            for on in (True, False):
+                proc = subprocess.run([sys.executable, __file__, "--cost-worker", ad, str(h), str(base), str(folder),
+                                       str(n_layers), "1" if on else "0"], capture_output=True, text=True)
+                if proc.returncode != 0:
+                    print(f"{label}: failed\n{proc.stderr[-2000:]}")
+                    continue
+                runs[label, on].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+                print(f"  cost {label}, clearance {on} (round {r + 1}): {runs[label, on][-1]}",
+                      file=sys.stderr, flush=True)
 
+    def ratio(label, on):
+        pairs = zip(runs[label, on], runs["uniform h/2", on])
+        return float(np.median([a["us_per_gimp_increment"] / b["us_per_gimp_increment"] for a, b in pairs]))
 
-def contact_table(runs: dict, med: dict) -> None:
-    """Prints the contact work per corner: the corners per GIMP, the evaluation's contact phase
-    per corner and the rest of the evaluation per GIMP, each with the median over the rounds of
-    its ratio to the compiled uniform h/2 path in the same round (is the octree path slower per
-    unit of work, or has it more contact work per GIMP?), and the setup's contact phase per
-    corner."""
-    ref_runs = runs.get("uniform h/2", [])
+    def med(label, on, key):
+        return float(np.median([c[key] for c in runs[label, on]]))
 
-    def ratio(label, key):
-        pairs = [(a[key], b[key]) for a, b in zip(runs[label], ref_runs) if key in a and key in b]
-        return float(np.median([a / b for a, b in pairs])) if pairs else float("nan")
-
-    print("\ncontact per corner (evaluation: the contact phase of one evaluation, narrow phase, corner "
-          "forces and stiffness; rest: the evaluation without it; setup: the step setup's contact phase, "
-          "broad phase and the corners' cells and basis; medians of the rounds, ratios to uniform h/2 "
-          "in the same round)\n")
-    print("| mesh | corners | corners / GIMP | contact, evaluation [µs/corner] | rest of the evaluation "
-          "[µs/GIMP] | contact, setup [µs/corner] |")
-    print("|---|---|---|---|---|---|")
-    for label, c in med.items():
-        rs = runs[label]
-        if "contact_us_corner" not in rs[0]:
+    print(f"\nper-GIMP cost of the whole run (4 increments), medians of {rounds} rounds: the time of "
+          "everything but the linear solves and the output, per GIMP and increment (each increment's "
+          "GIMPs, splits included); ratio: the median over the rounds of the ratio to the compiled "
+          "uniform h/2 path in the same round, with the same contact search; 'every corner queried': "
+          "without the clearance of mpmx.contact.clearance (the same forces, bit for bit)\n")
+    print("| mesh | path | GIMPs | Newton evaluations | µs per GIMP and increment | ratio | contact share "
+          "| every corner queried: µs | ratio | contact share | force [N] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for label in COST_CASES:
+        if not runs[label, True] or not runs[label, False]:
             continue
-        m = {k: float(np.median([r[k] for r in rs])) for k in ("contact_us_corner", "eval_rest_us",
-                                                               "setup_contact_us_corner")}
-        print(f"| {label} | {c['corners']} | {c['corners'] / c['gimps']:.3f} | "
-              f"{m['contact_us_corner']:.3f} ({ratio(label, 'contact_us_corner'):.2f}x) | "
-              f"{m['eval_rest_us']:.2f} ({ratio(label, 'eval_rest_us'):.2f}x) | "
-              f"{m['setup_contact_us_corner']:.3f} ({ratio(label, 'setup_contact_us_corner'):.2f}x) |")
+        c = runs[label, True][0]
+        path = "compiled uniform" if COST_CASES[label][0] == "none" else "octree"
+        same = all(a["force"] == b["force"] for a, b in zip(runs[label, True], runs[label, False]))
+        print(f"| {label} | {path} | {c['gimps']} | {c['evaluations']} | "
+              f"{med(label, True, 'us_per_gimp_increment'):.1f} | {ratio(label, True):.2f}x | "
+              f"{100 * med(label, True, 'contact_share'):.1f} % | "
+              f"{med(label, False, 'us_per_gimp_increment'):.1f} | {ratio(label, False):.2f}x | "
+              f"{100 * med(label, False, 'contact_share'):.1f} % | {c['force']:.6g}{'' if same else ' (differs!)'} |")
 
 
 def main() -> None:
@@ -317,9 +263,8 @@ def main() -> None:
         print(json.dumps(out))
         return
     if args and args[0] == "--cost-worker":
-        print(json.dumps(evaluate_cost(args[1], float(args[2]), None if args[3] in ("none", "None") else float(args[3]),
-                                       Path(args[4]), count_iterations=len(args) > 5 and args[5] == "1",
-                                       layers=int(args[6]) if len(args) > 6 else 0)))
+        print(json.dumps(run_cost(args[1], float(args[2]), None if args[3] in ("none", "None") else float(args[3]),
+                                  Path(args[4]), layers=int(args[5]), clearance=args[6] == "1")))
         return
     optional = {"uniform h/4": "--fine", "octree h/8, buffer": "--buffer", "octree h/4, buffer h/2": "--buffer",
                 "octree h/4, buffer h": "--buffer", "octree h/4 (base h), buffer h": "--buffer",
@@ -368,8 +313,8 @@ def main() -> None:
         if "--cost" in args:
             folder = Path(tmp) / "cost"
             folder.mkdir()
-            cost_table(folder, rounds=int(args[args.index("--rounds") + 1]) if "--rounds" in args else 5,
-                       layers="--cost-layers" in args)
+            sphere_stl(folder)
+            cost_table(folder, rounds=int(args[args.index("--rounds") + 1]) if "--rounds" in args else 3)
 
 
 if __name__ == "__main__":

@@ -74,7 +74,7 @@ def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, 
             "history": [{"increment": h.increment, "time": h.time, "dt": h.dt, "errors": h.errors,
                          "cuts": h.cuts, "contact_force": list(map(float, h.contact_force)),
                          "body_forces": np.asarray(h.body_forces).tolist(),
-                         "translation": np.asarray(h.translation).tolist(),
+                         "translation": np.asarray(h.translation).tolist(), "gimps": int(h.gimps),
                          **{k: np.asarray(getattr(h, k)).tolist() for k in BODY_RECORD
                             if getattr(h, k, None) is not None}}
                         for h in history],
@@ -130,6 +130,7 @@ def read_checkpoint(path: Path, model) -> dict:
     meta["history"] = [IncrementRecord(h["increment"], h["time"], h["dt"], h["errors"], h["cuts"],
                                        np.array(h["contact_force"]), np.array(h["body_forces"]),
                                        np.array(h["translation"]),
+                                       gimps=int(h.get("gimps", 0)),
                                        **{k: np.array(h[k]) for k in BODY_RECORD if k in h})
                        for h in meta["history"]]
     for body, b in zip(model.bodies, meta.get("bodies") or []):  # free bodies' committed poses

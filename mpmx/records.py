@@ -39,6 +39,7 @@ class IncrementRecord:
     slip_fraction: np.ndarray | None = None  # (n_bodies,) share of normal_force on the Coulomb cone
     #: per Newton iteration: error, contact set changes, line search factor (mpmx.newton.contact_changes)
     newton_trace: list | None = None
+    gimps: int = 0  # GIMPs in the increment, over all ranks (more after splits)
 
     @property
     def iterations(self) -> int:

@@ -304,6 +304,7 @@ def increment_record(model: Model, inc, increment: int, previous: IncrementRecor
     record = IncrementRecord(increment, t, inc.dt, res.errors, inc.cuts, force.sum(axis=0),
                              force, free_body.translations(model.bodies, model.path, t))
     record.newton_trace = res.trace
+    record.gimps = int(comm.allreduce(model.state.size))
     if model.bodies:  # pose, rates and torque (rigid_body*.csv of turning and free bodies)
         from mpmx.output.body_table import body_states
 

@@ -44,6 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpmx.contact import clearance
+from mpmx.contact.clearance import Clearance, bounded_distances
 from mpmx.contact.features import SignedDistance
 from mpmx.grid import VERTEX_OFFSETS, StructuredGrid, q1_basis
 
@@ -78,6 +80,9 @@ class ContactCorners:
     #: at the prediction: :func:`mpmx.newton.newton`), every other corner is out of contact
     start_set: np.ndarray | None = None
     holding: bool = False
+    #: the corners' last closest-point queries, which prove most of them outside the body in
+    #: later evaluations of the step without a query (:mod:`mpmx.contact.clearance`)
+    clearance: Clearance | None = None
 
     @property
     def size(self) -> int:
@@ -278,8 +283,18 @@ def narrow_phase(corners: ContactCorners, du_nodes: np.ndarray, bodies: list,
     return corner_contact(corners, x, bodies, predictor)
 
 
-def _signed_distances(x: np.ndarray, body: np.ndarray, bodies: list) -> SignedDistance:
-    """The signed distance of each of ``x`` (nc, 3) to its body ``bodies[body[c]]``."""
+def _signed_distances(x: np.ndarray, body: np.ndarray, bodies: list, clearance: Clearance | None = None,
+                      exact: np.ndarray | None = None) -> SignedDistance:
+    """The signed distance of each of ``x`` (nc, 3) to its body ``bodies[body[c]]``; with a
+    ``clearance``, the corners it proves outside are not queried (:mod:`mpmx.contact.clearance`;
+    ``exact`` (nc,) bool: corners queried all the same)."""
+    if clearance is not None:
+        return bounded_distances(x, body, bodies, clearance, lambda xs, rows: _query(xs, body[rows], bodies), exact)
+    return _query(x, body, bodies)
+
+
+def _query(x: np.ndarray, body: np.ndarray, bodies: list) -> SignedDistance:
+    """The exact signed distance of each of ``x`` (nc, 3) to its body ``bodies[body[c]]``."""
     nc = x.shape[0]
     if len(bodies) == 1:  # every corner against the one body: its arrays as they come
         return bodies[0].signed_distance(x)
@@ -298,7 +313,12 @@ def _signed_distances(x: np.ndarray, body: np.ndarray, bodies: list) -> SignedDi
 def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predictor: bool = False) -> ContactState:
     """Contact state of the corners at current positions ``x`` (nc, 3) [m] (module doc)."""
     nc = corners.size
-    sd = _signed_distances(x, corners.body, bodies)
+    if corners.clearance is None and clearance.ENABLED:
+        corners.clearance = Clearance(nc)
+    exact = None
+    if corners.dynamic and corners.conserving and corners.gap_start is not None:
+        exact = corners.gap_start < 0.0  # leaving corners' force needs their exact gap
+    sd = _signed_distances(x, corners.body, bodies, corners.clearance, exact)
     gap, normal = sd.gap, sd.normal
     B = sd.curvature()  # g dn/dx, zero on faces and flat features
     stiffness = np.zeros((nc, 3, 3))
