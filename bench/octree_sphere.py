@@ -190,9 +190,11 @@ def run_cost(adaptivity: str, h: float, base: float | None, folder: Path, layers
     timings = result.timings
     work = sum(v for k, v in timings.items() if k not in SOLVE_PHASES)
     gimp_increments = sum(r.gimps for r in result.increments)
+    gimp_evaluations = sum(r.gimps * len(r.errors) for r in result.increments)
     return {"gimps": int(result.increments[-1].gimps), "gimp_increments": int(gimp_increments),
             "evaluations": int(sum(len(r.errors) for r in result.increments)),
-            "us_per_gimp_increment": 1e6 * work / gimp_increments, "contact_share": timings.get("contact", 0.0) / work,
+            "us_per_gimp_increment": 1e6 * work / gimp_increments,
+            "us_per_gimp_evaluation": 1e6 * work / gimp_evaluations, "contact_share": timings.get("contact", 0.0) / work,
             "solve_s": timings.get("solve", 0.0), "wall": wall, "force": -float(result.increments[-1].contact_force[2])}
 
 
@@ -226,9 +228,9 @@ def cost_table(folder: Path, rounds: int = 3) -> None:
                 print(f"  cost {label}, clearance {on} (round {r + 1}): {runs[label, on][-1]}",
                       file=sys.stderr, flush=True)
 
-    def ratio(label, on):
+    def ratio(label, on, key="us_per_gimp_increment"):
         pairs = zip(runs[label, on], runs["uniform h/2", on])
-        return float(np.median([a["us_per_gimp_increment"] / b["us_per_gimp_increment"] for a, b in pairs]))
+        return float(np.median([a[key] / b[key] for a, b in pairs]))
 
     def med(label, on, key):
         return float(np.median([c[key] for c in runs[label, on]]))
@@ -236,11 +238,14 @@ def cost_table(folder: Path, rounds: int = 3) -> None:
     print(f"\nper-GIMP cost of the whole run (4 increments), medians of {rounds} rounds: the time of "
           "everything but the linear solves and the output, per GIMP and increment (each increment's "
           "GIMPs, splits included); ratio: the median over the rounds of the ratio to the compiled "
-          "uniform h/2 path in the same round, with the same contact search; 'every corner queried': "
-          "without the clearance of mpmx.contact.clearance (the same forces, bit for bit)\n")
-    print("| mesh | path | GIMPs | Newton evaluations | µs per GIMP and increment | ratio | contact share "
-          "| every corner queried: µs | ratio | contact share | force [N] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "uniform h/2 path in the same round, with the same contact search; per evaluation: the same "
+          "time per GIMP and Newton evaluation (each increment's GIMPs times its evaluations); 'every "
+          "corner queried': without the clearance of mpmx.contact.clearance (the same forces, bit for "
+          "bit)\n")
+    print("| mesh | path | GIMPs | Newton evaluations | µs per GIMP and increment | ratio | per evaluation: µs "
+          "| ratio | contact share | every corner queried: µs per GIMP and increment | ratio | contact share "
+          "| force [N] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for label in COST_CASES:
         if not runs[label, True] or not runs[label, False]:
             continue
@@ -249,6 +254,8 @@ def cost_table(folder: Path, rounds: int = 3) -> None:
         same = all(a["force"] == b["force"] for a, b in zip(runs[label, True], runs[label, False]))
         print(f"| {label} | {path} | {c['gimps']} | {c['evaluations']} | "
               f"{med(label, True, 'us_per_gimp_increment'):.1f} | {ratio(label, True):.2f}x | "
+              f"{med(label, True, 'us_per_gimp_evaluation'):.2f} | "
+              f"{ratio(label, True, 'us_per_gimp_evaluation'):.2f}x | "
               f"{100 * med(label, True, 'contact_share'):.1f} % | "
               f"{med(label, False, 'us_per_gimp_increment'):.1f} | {ratio(label, False):.2f}x | "
               f"{100 * med(label, False, 'contact_share'):.1f} % | {c['force']:.6g}{'' if same else ' (differs!)'} |")

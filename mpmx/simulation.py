@@ -342,7 +342,10 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
     model = build_model(config, comm)
     for note in deprecation_notes(config):
         log.note(note)
-    for warning in check_planes(config.get("Boundary conditions", {}), model.grid, global_fill(model)):
+    # on the octree, its base cells: its finest lattice has 8^levels times as many cells
+    grid = model.grid if model.octree is None else model.octree.base_grid
+    fill = records.global_fill(model.background.comm, grid, model.state)
+    for warning in check_planes(config.get("Boundary conditions", {}), grid, fill):
         log.warning(warning)
     for body in model.bodies:
         log.rigid_body(body.name, len(body.surface.vertices), len(body.faces))

@@ -394,3 +394,27 @@ def test_traction_on_the_octree(tmp_path, capfd):
     levels = log.split("octree: ")[1].split("(by level ")[1].split(")")[0].split("/")
     assert int(levels[0]) > 0 and int(levels[1]) > 0  # graded: base cells and refined leaves
     assert np.allclose(out["graded"].state.sigma[:, 2, 2], -1e5, rtol=1e-8)
+
+
+def test_boundary_planes_are_checked_on_the_base_cells(tmp_path, capsys, monkeypatch):
+    """The check of the boundary planes (a plane no GIMP reaches) works on the octree's base
+    cells, not its finest lattice (8^levels times as many cells: at 8 levels below base cells
+    of 0.4 m, this domain is a lattice of 2.0e8 cells, and the check on it filled 24 GB and was
+    killed before the first increment): the warning is the uniform grid's. Here 5 levels, so
+    that a check on the lattice (3.9e5 cells) is caught by the cell count, not the memory."""
+    from mpmx import records
+
+    sizes = []
+    fill = records.global_fill
+    monkeypatch.setattr(records, "global_fill", lambda comm, grid, state: (sizes.append(grid.num_cells),
+                                                                           fill(comm, grid, state))[1])
+    d = tutorial(**{"adaptivity": "rigid body surface", "dx refined": 0.4 / 2**5, "base element size": 0.4,
+                    "domain size z": 1.2})
+    d["Boundary conditions"]["pos z-plane"] = "roller"
+    d["Rigid body"].pop("prescribed displacement z", None)
+    d["Solver"].pop("number of increments", None)
+    d["Stages"] = [{"adaptivity": "none", "number of increments": 1, "rigid bodies": [{"displacement z": -0.01}]}]
+    run(d, tmp_path, quiet=False)
+    assert ("warning: Boundary conditions.pos z-plane: 'roller', but no GIMP reaches the plane "
+            "z = 1.2 (the GIMPs' cells span z = 0 to 0.8 m): it holds nothing") in capsys.readouterr().out
+    assert sizes[0] == 2 * 2 * 3  # base cells of 0.4 m in the 0.8 x 0.8 x 1.2 m domain
