@@ -183,6 +183,7 @@ def run_cost(adaptivity: str, h: float, base: float | None, folder: Path, layers
     from mpmx.contact import clearance as clearance_module
 
     clearance_module.ENABLED = clearance
+    counted = count_evaluations()
     cfg = mpmx.load_config(config(folder, h, adaptivity, base, layers=layers), base_dir=folder)
     t0 = time.perf_counter()
     result = mpmx.run(cfg, output_dir=folder / "out", quiet=True)
@@ -190,12 +191,28 @@ def run_cost(adaptivity: str, h: float, base: float | None, folder: Path, layers
     timings = result.timings
     work = sum(v for k, v in timings.items() if k not in SOLVE_PHASES)
     gimp_increments = sum(r.gimps for r in result.increments)
-    gimp_evaluations = sum(r.gimps * len(r.errors) for r in result.increments)
+    gimp_evaluations = counted["gimps"]  # every evaluation: line searches and retried increments too
     return {"gimps": int(result.increments[-1].gimps), "gimp_increments": int(gimp_increments),
-            "evaluations": int(sum(len(r.errors) for r in result.increments)),
+            "evaluations": int(sum(len(r.errors) for r in result.increments)), "all_evaluations": counted["calls"],
             "us_per_gimp_increment": 1e6 * work / gimp_increments,
             "us_per_gimp_evaluation": 1e6 * work / gimp_evaluations, "contact_share": timings.get("contact", 0.0) / work,
             "solve_s": timings.get("solve", 0.0), "wall": wall, "force": -float(result.increments[-1].contact_force[2])}
+
+
+def count_evaluations() -> dict:
+    """Counts every Newton evaluation of the process (uniform and octree systems, residual
+    only or with the tangent) and the GIMPs it evaluated: {"calls": n, "gimps": sum}."""
+    from mpmx.assembly import StepSystem
+    from mpmx.octree_system import OctreeStepSystem
+
+    counted = {"calls": 0, "gimps": 0}
+    for cls in (StepSystem, OctreeStepSystem):
+        def counting(self, *args, _evaluate=cls.evaluate, **kwargs):
+            counted["calls"] += 1
+            counted["gimps"] += self.state.size
+            return _evaluate(self, *args, **kwargs)
+        cls.evaluate = counting
+    return counted
 
 
 #: the --cost rows: label -> (adaptivity, h, base, refinement layers); the first is the
@@ -239,10 +256,11 @@ def cost_table(folder: Path, rounds: int = 3) -> None:
           "everything but the linear solves and the output, per GIMP and increment (each increment's "
           "GIMPs, splits included); ratio: the median over the rounds of the ratio to the compiled "
           "uniform h/2 path in the same round, with the same contact search; per evaluation: the same "
-          "time per GIMP and Newton evaluation (each increment's GIMPs times its evaluations); 'every "
+          "time per GIMP and Newton evaluation (every evaluation of the run: line searches and retried "
+          "increments too); 'every "
           "corner queried': without the clearance of mpmx.contact.clearance (the same forces, bit for "
           "bit)\n")
-    print("| mesh | path | GIMPs | Newton evaluations | µs per GIMP and increment | ratio | per evaluation: µs "
+    print("| mesh | path | GIMPs | Newton evaluations (all) | µs per GIMP and increment | ratio | per evaluation: µs "
           "| ratio | contact share | every corner queried: µs per GIMP and increment | ratio | contact share "
           "| force [N] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -252,7 +270,7 @@ def cost_table(folder: Path, rounds: int = 3) -> None:
         c = runs[label, True][0]
         path = "compiled uniform" if COST_CASES[label][0] == "none" else "octree"
         same = all(a["force"] == b["force"] for a, b in zip(runs[label, True], runs[label, False]))
-        print(f"| {label} | {path} | {c['gimps']} | {c['evaluations']} | "
+        print(f"| {label} | {path} | {c['gimps']} | {c['evaluations']} ({c['all_evaluations']}) | "
               f"{med(label, True, 'us_per_gimp_increment'):.1f} | {ratio(label, True):.2f}x | "
               f"{med(label, True, 'us_per_gimp_evaluation'):.2f} | "
               f"{ratio(label, True, 'us_per_gimp_evaluation'):.2f}x | "
