@@ -120,24 +120,7 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
                 log.line("line search on: the error grew twice" if np.isfinite(err) else
                          "line search on: a correction failed")
         if search[0] == "on" and step is not None and err > errors[-1]:
-            # the full correction made things worse (contact or slip changing state, plastic
-            # flow): backtrack along it, keep the best of du_prev + a step, a = 1/2, 1/4, 1/8
-            best_a, best_err = 1.0, err
-            factor = 1.0
-            for a in (0.5, 0.25, 0.125):
-                du.axpy(-(1.0 - a), step)
-                trial_state, e = evaluate(tangent=False)
-                if trial_state is not None:
-                    trial_state[1].destroy()
-                if e < best_err:
-                    best_a, best_err = a, e
-                du.axpy(1.0 - a, step)
-            if best_a < 1.0:
-                factor = best_a
-                du.axpy(-(1.0 - best_a), step)
-                if state is not None:
-                    state[0][3].destroy(); state[1].destroy()
-                state, err = evaluate()
+            state, err, factor = _backtrack(du, step, state, err, evaluate)
         if state is None:
             raise StepFailure("the Newton correction and every fraction of it tried fail "
                               "(inverted GIMPs or diverged contact points)")
@@ -169,26 +152,57 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
             worst = _largest_residual(r_g, free_owned, bg)
             break
         t0 = time.perf_counter()
-        with (timer or Timer())("assembly"):
-            A = dist.matrix(K)
-        r_g.scale(-1.0)
-        if forcing is not None:
-            first = forcing.previous is None
-            eta = forcing(err)
-            x = solver.solve(A, r_g, setup.fixed, rtol=eta, true_residual=forcing.end, first=first)
-        else:
-            x = solver.solve(A, r_g, setup.fixed)
-        du.axpy(1.0, x)
-        step = x
-        r_g.destroy()
-        if comm.size == 1:
-            A.destroy()
+        step = _correction(dist, K, r_g, solver, forcing, err, setup.fixed, timer)
+        du.axpy(1.0, step)
         solve_time = time.perf_counter() - t0
-        if timer is not None:
-            timer.totals["solve"] += solver.last_time
-            timer.counts["solve"] += 1
     raise StepFailure(f"no convergence in {max_iter} iterations (error {errors[-1]:.3e}; "
                       f"{worst})")
+
+
+def _backtrack(du, step, state, err: float, evaluate):
+    """The line search of :func:`newton`: the full correction ``step`` (PETSc Vec, already in
+    ``du``) made the error ``err`` worse (contact or slip changing state, plastic flow), so
+    backtrack along it and keep the best of du_prev + a step, a = 1, 1/2, 1/4, 1/8 (residual
+    evaluations without tangent; ``state`` is the full step's evaluation). Returns the state
+    and error at the kept point (re-evaluated with the tangent when it is not the full step)
+    and the factor a."""
+    best_a, best_err = 1.0, err
+    for a in (0.5, 0.25, 0.125):
+        du.axpy(-(1.0 - a), step)
+        trial_state, e = evaluate(tangent=False)
+        if trial_state is not None:
+            trial_state[1].destroy()
+        if e < best_err:
+            best_a, best_err = a, e
+        du.axpy(1.0 - a, step)
+    if best_a < 1.0:
+        du.axpy(-(1.0 - best_a), step)
+        if state is not None:
+            state[0][3].destroy(); state[1].destroy()
+        state, err = evaluate()
+    return state, err, best_a
+
+
+def _correction(dist, K, r_g, solver, forcing, err: float, fixed: np.ndarray, timer: Timer | None):
+    """The Newton correction of :func:`newton`: K x = -r on the global system (``r_g``, the
+    global residual, is consumed), to the forcing term's tolerance of the error ``err`` with
+    an inexact solver (``forcing`` not None), else exactly; ``fixed``: the held dofs."""
+    with (timer or Timer())("assembly"):
+        A = dist.matrix(K)
+    r_g.scale(-1.0)
+    if forcing is not None:
+        first = forcing.previous is None
+        eta = forcing(err)
+        x = solver.solve(A, r_g, fixed, rtol=eta, true_residual=forcing.end, first=first)
+    else:
+        x = solver.solve(A, r_g, fixed)
+    r_g.destroy()
+    if dist.comm.size == 1:
+        A.destroy()
+    if timer is not None:
+        timer.totals["solve"] += solver.last_time
+        timer.counts["solve"] += 1
+    return x
 
 
 #: a Newton start from the predictor (:func:`start_from_prediction`) is abandoned, and the
