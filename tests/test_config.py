@@ -11,7 +11,8 @@ import pytest
 
 from mpmx.config import load_config, resolve_file
 from mpmx.config import loader
-from mpmx.config.schema import SCHEMA, Key, Ref, schema_markdown
+from mpmx.config.input_page import schema_markdown
+from mpmx.config.schema import SCHEMA, Key, Ref
 from mpmx.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -431,7 +432,7 @@ def test_every_default_passes_its_own_check() -> None:
 def test_docs_are_up_to_date() -> None:
     docs = ROOT / "docs" / "input_format.md"
     assert docs.read_text() == schema_markdown(), (
-        "docs/input_format.md is stale: run `python -m mpmx.config.schema > "
+        "docs/input_format.md is stale: run `python -m mpmx.config.input_page > "
         "docs/input_format.md`")
 
 
