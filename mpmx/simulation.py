@@ -264,11 +264,6 @@ def migrate(model: Model) -> None:
     model.eig_hint = None  # GIMPs reordered
 
 
-def global_fill(model: Model) -> np.ndarray:
-    """(num_cells,) fill fraction of every cell by the GIMPs of all ranks (collective)."""
-    return records.global_fill(model.background.comm, model.grid, model.state)
-
-
 def gather_state(model: Model) -> GimpState | None:
     """All GIMPs on rank 0, sorted by global id (None on the other ranks)."""
     return records.gather_state(model.background.comm, model.state)
