@@ -3,7 +3,7 @@
 :func:`hencky_group` fuses, GIMP by GIMP, what :meth:`mpmx.assembly.StepSystem._gimp_chunk`
 does with numpy for Hencky elasticity: dF, b_e, its spectral decomposition, the Kirchhoff
 stress, the consistent tangent, the internal force and the element matrix, summed per stencil
-run (the GIMPs sharing a stencil and their guests, :func:`mpmx.assembly.kernel_runs`) and added
+run (the GIMPs sharing a stencil and their guests, :func:`mpmx.kernel_runs.kernel_runs`) and added
 to the matrix values (PETSc's AIJ layout). It follows the same formulas
 (``mpmx/materials/hencky.py``, ``mpmx/assembly.py``); ``tests/test_compiled.py`` checks that
 both give the same r and K. Only the blocks t >= 4 (u // 4) of each element matrix are

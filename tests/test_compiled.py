@@ -243,7 +243,7 @@ def test_broad_phase_corner_data_equals_numpy(tmp_path, monkeypatch):
 
 
 def _plain_runs(groups):
-    from mpmx.assembly import KernelRun
+    from mpmx.kernel_runs import KernelRun
 
     return [KernelRun.alone(g) for g in groups]
 
@@ -251,7 +251,7 @@ def _plain_runs(groups):
 def test_kernel_runs_guests_sit_in_their_hosts_stencil(tmp_path):
     """Every GIMP is done exactly once, and a guest's stencil nodes are the node range
     [lo, lo + s_g) of the run it joins (both placements, at its own cell and the cell below)."""
-    from mpmx.assembly import kernel_runs
+    from mpmx.kernel_runs import kernel_runs
     from test_tangent import straddling_model
 
     system = setup_step(straddling_model(tmp_path), 1.0, 1.0, RunLog(quiet=True)).system
@@ -285,7 +285,7 @@ def test_guests_give_the_same_r_and_K(tmp_path):
     on its own, also when some guests find no run (half the host runs taken out of reach)."""
     from dataclasses import replace
 
-    from mpmx.assembly import kernel_runs
+    from mpmx.kernel_runs import kernel_runs
     from test_tangent import straddling_model
 
     system = setup_step(straddling_model(tmp_path), 1.0, 1.0, RunLog(quiet=True)).system
