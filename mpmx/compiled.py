@@ -9,8 +9,11 @@ to the matrix values (PETSc's AIJ layout). It follows the same formulas
 both give the same r and K. Only the blocks t >= 4 (u // 4) of each element matrix are
 computed: Hencky hyperelasticity with its geometric term has a symmetric tangent
 (|K - K^T| / |K| = 1e-18, also tested). The other kernels serve stage 1 (GIMP basis from the
-domains), the matrix pattern, the ghost faces, contact (the closest-point search itself is in
-:mod:`mpmx.contact.bvh`) and the end-of-increment update.
+domains), the matrix pattern, the ghost faces, the contact corners' blocks and the
+end-of-increment update. Kernels of other domains live beside the numpy code they mirror: the
+broad phase's in :mod:`mpmx.contact.penalty`, the closest-point search in
+:mod:`mpmx.contact.bvh`, the signed distance in :mod:`mpmx.contact.features`, the octree's in
+:mod:`mpmx.octree_compiled`.
 
 Measured (bench/mpm_vs_fem.py, 32^3 cells, 262,144 GIMPs, first step): material + assembly
 1.78 s with numpy, 0.4-0.64 s with this kernel on a shared machine. Numba compiles every kernel
@@ -398,25 +401,6 @@ def stretch_diagonal(F, out):
 
 
 @_njit
-def corners_near_box(x, l, signs, lo, hi, out):
-    """Flat ids 8 p + c of the corners x_p + l_p * signs_c (8 of each of the n GIMPs) inside the
-    box [lo, hi] (3,), written to ``out`` (8 n,); returns how many."""
-    count = 0
-    for p in range(x.shape[0]):
-        for c in range(8):
-            inside = True
-            for d in range(3):
-                y = x[p, d] + l[p, d] * signs[c, d]
-                if y < lo[d] or y > hi[d]:
-                    inside = False
-                    break
-            if inside:
-                out[count] = 8 * p + c
-                count += 1
-    return count
-
-
-@_njit
 def add_corner_blocks(sel, N, K, anchor, lin, codes, posmap, stride, ncodes, data):
     """data += N_a N_b K_c [a, b, (i, k)] for the contact corners ``sel``: ``N`` (nc, 8) their Q1
     basis, ``K`` (nc, 3, 3) their stiffness, ``anchor`` (nc,) the first node of their cell."""
@@ -680,29 +664,3 @@ def scalar_csr(indptr, indices):
                 out_idx[base + 3 * j + 1] = c + 1
                 out_idx[base + 3 * j + 2] = c + 2
     return out_ptr, out_idx
-
-
-@_njit
-def corner_cells(keep, x, l, signs, origin, h, n, X, cell, nodes, N):
-    """For the GIMP corners ``keep`` (flat ids 8 p + c): their position ``X`` (k, 3) =
-    x_p + l_p * signs_c, the structured cell holding it ``cell`` (k,) (the rule of
-    :meth:`mpmx.grid.StructuredGrid.locate`), its nodes ``nodes`` (k, 8) and their Q1 basis at
-    the corner ``N`` (k, 8), local tensor order."""
-    m0, m1 = n[0] + 1, n[1] + 1
-    ijk = np.empty(3, dtype=np.int64)
-    xi = np.empty(3)
-    for r in range(keep.shape[0]):
-        p, c = keep[r] // 8, keep[r] % 8
-        for d in range(3):
-            y = x[p, d] + l[p, d] * signs[c, d]
-            X[r, d] = y
-            s = (y - origin[d]) / h
-            i = min(max(np.int64(np.floor(s)), 0), n[d] - 1)
-            ijk[d] = i
-            xi[d] = s - i
-        cell[r] = ijk[0] + n[0] * (ijk[1] + n[1] * ijk[2])
-        for a in range(8):
-            ox, oy, oz = a & 1, (a >> 1) & 1, (a >> 2) & 1
-            nodes[r, a] = (ijk[0] + ox) + m0 * ((ijk[1] + oy) + m1 * (ijk[2] + oz))
-            N[r, a] = ((xi[0] if ox else 1.0 - xi[0]) * (xi[1] if oy else 1.0 - xi[1])
-                       * (xi[2] if oz else 1.0 - xi[2]))

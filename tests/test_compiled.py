@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mpmx import compiled
-from mpmx.contact import bvh
+from mpmx.contact import bvh, penalty
 from mpmx.fem import to_scipy
 from mpmx.log import RunLog
 from mpmx.simulation import setup_step
@@ -145,7 +145,7 @@ def test_corners_near_box_matches_numpy():
     x, l = rng.random((1000, 3)), 0.05 * rng.random((1000, 3))
     lo, hi = np.array([0.2, 0.1, 0.5]), np.array([0.7, 0.9, 1.0])
     out = np.empty(8000, dtype=np.int64)
-    n = compiled.corners_near_box(x, l, CORNER_SIGNS, lo, hi, out)
+    n = penalty.corners_near_box(x, l, CORNER_SIGNS, lo, hi, out)
     flat = (x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]).reshape(-1, 3)
     ref = np.flatnonzero(np.all((flat >= lo) & (flat <= hi), axis=1))
     assert 100 < n < 8000 and np.array_equal(out[:n], ref)

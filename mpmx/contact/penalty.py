@@ -46,6 +46,7 @@ import numpy as np
 
 from mpmx.contact import clearance
 from mpmx.contact.clearance import Clearance, bounded_distances
+from mpmx.compiled import _njit
 from mpmx.contact.features import SignedDistance
 from mpmx.grid import VERTEX_OFFSETS, StructuredGrid, q1_basis
 
@@ -107,7 +108,7 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
         if compiled.AVAILABLE:  # the same test without the (8 N, 3) corner array
             lo, hi = body.bounds
             out = np.empty(8 * x.shape[0], dtype=np.int64)
-            n = compiled.corners_near_box(np.ascontiguousarray(x), np.ascontiguousarray(l), CORNER_SIGNS,
+            n = corners_near_box(np.ascontiguousarray(x), np.ascontiguousarray(l), CORNER_SIGNS,
                                           lo - margins[j], hi + margins[j], out)
             keep = out[:n]
         else:
@@ -122,7 +123,7 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
         k = keep.size
         X, cell = np.empty((k, 3)), np.empty(k, dtype=np.int64)
         nodes, N = np.empty((k, 8), dtype=np.int64), np.empty((k, 8))
-        compiled.corner_cells(keep.astype(np.int64), np.ascontiguousarray(x), np.ascontiguousarray(l),
+        corner_cells(keep.astype(np.int64), np.ascontiguousarray(x), np.ascontiguousarray(l),
                               CORNER_SIGNS, np.asarray(grid.origin, dtype=float), float(grid.h),
                               np.asarray(grid.n, dtype=np.int64), X, cell, nodes, N)
     else:
@@ -151,6 +152,53 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
     return ContactCorners(owner=owner, key=key, body=body_idx, X=X, cell=cell, nodes=nodes, N=N,
                           eps_N=pN * k, eps_T=pT * k, mu=mu, f_T_old=f_T_old, slipped=slipped,
                           db=db_c)
+
+
+# the broad phase's kernels (the numpy code of broad_phase is their twin)
+
+@_njit
+def corners_near_box(x, l, signs, lo, hi, out):
+    """Flat ids 8 p + c of the corners x_p + l_p * signs_c (8 of each of the n GIMPs) inside the
+    box [lo, hi] (3,), written to ``out`` (8 n,); returns how many."""
+    count = 0
+    for p in range(x.shape[0]):
+        for c in range(8):
+            inside = True
+            for d in range(3):
+                y = x[p, d] + l[p, d] * signs[c, d]
+                if y < lo[d] or y > hi[d]:
+                    inside = False
+                    break
+            if inside:
+                out[count] = 8 * p + c
+                count += 1
+    return count
+
+
+@_njit
+def corner_cells(keep, x, l, signs, origin, h, n, X, cell, nodes, N):
+    """For the GIMP corners ``keep`` (flat ids 8 p + c): their position ``X`` (k, 3) =
+    x_p + l_p * signs_c, the structured cell holding it ``cell`` (k,) (the rule of
+    :meth:`mpmx.grid.StructuredGrid.locate`), its nodes ``nodes`` (k, 8) and their Q1 basis at
+    the corner ``N`` (k, 8), local tensor order."""
+    m0, m1 = n[0] + 1, n[1] + 1
+    ijk = np.empty(3, dtype=np.int64)
+    xi = np.empty(3)
+    for r in range(keep.shape[0]):
+        p, c = keep[r] // 8, keep[r] % 8
+        for d in range(3):
+            y = x[p, d] + l[p, d] * signs[c, d]
+            X[r, d] = y
+            s = (y - origin[d]) / h
+            i = min(max(np.int64(np.floor(s)), 0), n[d] - 1)
+            ijk[d] = i
+            xi[d] = s - i
+        cell[r] = ijk[0] + n[0] * (ijk[1] + n[1] * ijk[2])
+        for a in range(8):
+            ox, oy, oz = a & 1, (a >> 1) & 1, (a >> 2) & 1
+            nodes[r, a] = (ijk[0] + ox) + m0 * ((ijk[1] + oy) + m1 * (ijk[2] + oz))
+            N[r, a] = ((xi[0] if ox else 1.0 - xi[0]) * (xi[1] if oy else 1.0 - xi[1])
+                       * (xi[2] if oz else 1.0 - xi[2]))
 
 
 @dataclass
