@@ -341,6 +341,25 @@ class StepSystem:
                + np.repeat(np.repeat(3 * start, 3), length))
         self.aij_indices = cols[idx].astype(np.int32)
 
+    #: the numpy path keeps the AIJ slots of its stencil runs and F-bar boxes for the step, up
+    #: to this many bytes (they are the same in every Newton evaluation of the step; finding
+    #: them took 11 % of the strip footing's run)
+    KEPT_SLOT_BYTES = 1 << 28
+
+    def kept_slots(self, key: tuple, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """:meth:`_slots`, kept under ``key`` (the same stencils in every evaluation of the
+        step) while the kept slots fit in :attr:`KEPT_SLOT_BYTES`."""
+        kept = self.__dict__.setdefault("_kept_slots", {})
+        slots = kept.get(key)
+        if slots is None:
+            slots = self._slots(anchor_node, offsets)
+            if slots.size and slots.max() < np.iinfo(np.int32).max:
+                slots = slots.astype(np.int32)
+            used = sum(v.nbytes for v in kept.values())
+            if used + slots.nbytes <= self.KEPT_SLOT_BYTES:
+                kept[key] = slots
+        return slots
+
     def _slots(self, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """(n, s, s, 9) positions in the AIJ value array of the stencil blocks [u, w, (i, k)]."""
         lin, codes = self._stencil_tables(offsets)
@@ -504,7 +523,7 @@ class StepSystem:
             Ke = element_matrices(gradx, a).reshape(len(gradx), -1)  # [p, (s, t, i, k)]
             # sum the matrices of GIMPs sharing a stencil (sorted by anchor), then scatter
             anchor, Ke = sum_runs(Ke, self._anchor_node(g.anchor[sl]))
-            slots = self._slots(anchor, g.offsets)
+            slots = self.kept_slots(("gimps", id(g), sl.start, sl.stop), anchor, g.offsets)
             data += np.bincount(slots.ravel(), weights=Ke.ravel(), minlength=data.size)
 
     def _contact_blocks(self, contact: ContactState, sel: np.ndarray) -> np.ndarray:

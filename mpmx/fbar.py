@@ -117,5 +117,6 @@ class FBarCells:
                 cols = self.offset[c][:, None] + np.arange(3 * b)
                 Hm, Gm = self.H[cols].reshape(-1, b, 3), G[cols].reshape(-1, b, 3)
                 K = Hm[:, :, None, :, None] * Gm[:, None, :, None, :]  # [c, u, w, i, k]
-                slots = system._slots(system._anchor_node(box.anchor[lo:lo + step]), box.offsets)
+                slots = system.kept_slots(("F-bar", id(box), lo), system._anchor_node(box.anchor[lo:lo + step]),
+                                          box.offsets)
                 data += np.bincount(slots.ravel(), weights=K.ravel(), minlength=data.size)

@@ -118,6 +118,29 @@ def test_fbar_tangent_matches_finite_difference(tmp_path):
     assert np.linalg.norm((plain - f_int)[free]) > 1e-3 * np.linalg.norm(f_int[free])
 
 
+def test_kept_slots_give_the_same_matrix(tmp_path, monkeypatch):
+    """The numpy path keeps its stencil runs' and F-bar boxes' AIJ slots for the step
+    (StepSystem.kept_slots): a later evaluation, at another du, gives the matrix and residual of
+    a fresh system that keeps none, bit for bit."""
+    from mpmx.assembly import StepSystem
+
+    model = straddling_model(tmp_path)
+    model.config["Solver"]["F-bar"] = "yes"
+    setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
+    system = setup.system
+    assert not system.compiled  # F-bar: the numpy path
+    free, du, direction = free_increment(system, setup.fixed, np.random.default_rng(11), 1e-3)
+    system.evaluate(np.zeros_like(du))[3].destroy()  # keeps the slots
+    assert len(system._kept_slots) >= 2
+    r1, K1 = (lambda out: (out[0], to_scipy(out[3])))(system.evaluate(du))
+    monkeypatch.setattr(StepSystem, "KEPT_SLOT_BYTES", 0)
+    fresh = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system
+    r2, K2 = (lambda out: (out[0], to_scipy(out[3])))(fresh.evaluate(du))
+    assert not fresh._kept_slots
+    assert np.array_equal(r1, r2)
+    assert (K1 != K2).nnz == 0 and K1.nnz == K2.nnz
+
+
 def test_ghost_entries_from_reference_faces_equal_dolfinx_assembly(tmp_path):
     """K_G summed from the three reference face matrices is dolfinx's assembly of the form on
     the faces themselves (several cut cells, faces of all three normals)."""
