@@ -39,19 +39,18 @@ ENABLED = True
 class Clearance:
     """The last query of each of ``nc`` contact corners (one step's :class:`ContactCorners`):
     its position x_q (nc, 3) [m], its distance to the surface d_q (nc,) [m] where it was
-    outside (0 where inside: never skipped), its body's translation (nc, 3) [m] and rotation
-    (an index into ``rotations``) then, and the query's result (a SignedDistance of all
-    corners)."""
+    outside (0 where inside: never skipped), the pose of its body then (an index into
+    ``poses``: each query's translations (n_bodies, 3) [m] and rotations (n_bodies, 3, 3)),
+    and the query's result (a SignedDistance of all corners)."""
 
     def __init__(self, nc: int):
         self.x = np.zeros((nc, 3))
         self.distance = np.zeros(nc)  # 0: query it
-        self.translation = np.zeros((nc, 3))
-        self.rotation_id = np.zeros(nc, dtype=np.int64)
-        self.rotations: list[np.ndarray] = []
+        self.pose = np.zeros(nc, dtype=np.int64)
+        self.poses: list[tuple[np.ndarray, np.ndarray]] = []
         self.last: SignedDistance | None = None
         self._radius: dict[int, float] = {}  # body index -> r_max [m]
-        self.queried = 0  # corners queried, over the step (for the benches)
+        self.queried = 0  # corners queried, over the step
         self.skipped = 0  # corners proven outside without a query
 
     def radius(self, j: int, body) -> float:
@@ -66,33 +65,28 @@ class Clearance:
         """(nc,) the lower bound s of each corner's distance (module doc) where it proves the
         corner at ``x`` (nc, 3) outside its body ``bodies[body[c]]``, NaN where it does not
         (and where ``exact`` (nc,) bool asks for the query all the same)."""
-        motion = np.full(x.shape[0], np.inf)
+        b_q = np.array([t for t, _ in self.poses])  # (P, n_bodies, 3)
+        R_q = np.array([R for _, R in self.poses])  # (P, n_bodies, 3, 3)
+        table = np.empty(b_q.shape[:2])  # (P, n_bodies) the bound m of each pose and body [m]
         for j, b in enumerate(bodies):
-            s = np.flatnonzero(body == j)
-            if s.size == 0:
-                continue
-            m = np.linalg.norm(b.translation - self.translation[s], axis=1)
-            ids = self.rotation_id[s]
-            for k in np.unique(ids):
-                turn = np.linalg.norm(b.rotation - self.rotations[k]) if self.rotations else 0.0
-                if turn > 0.0:
-                    m[ids == k] += turn * self.radius(j, b)
-            motion[s] = m + MARGIN * b.features.size
+            turn = np.linalg.norm(b.rotation - R_q[:, j], axis=(1, 2))
+            table[:, j] = np.linalg.norm(b.translation - b_q[:, j], axis=1) + MARGIN * b.features.size
+            if np.any(turn > 0.0):
+                table[:, j] += turn * self.radius(j, b)
+        motion = table[self.pose, body]
         slack = self.distance - np.linalg.norm(x - self.x, axis=1) - motion
         ok = slack > 0.0  # False for NaN
         if exact is not None:
             ok &= ~exact
         return np.where(ok, slack, np.nan)
 
-    def record(self, rows: np.ndarray, x: np.ndarray, body: np.ndarray, bodies: list, sd: SignedDistance) -> None:
+    def record(self, rows: np.ndarray, x: np.ndarray, bodies: list, sd: SignedDistance) -> None:
         """Keep the query ``sd`` of the corners ``rows`` at ``x`` (len(rows), 3)."""
         self.x[rows] = x
-        outside = sd.gap > 0.0
-        self.distance[rows] = np.where(outside, np.linalg.norm(x - sd.closest, axis=1), 0.0)
-        self.translation[rows] = np.array([bodies[j].translation for j in range(len(bodies))])[body[rows]]
-        base = len(self.rotations)
-        self.rotations.extend(np.array(b.rotation, dtype=float) for b in bodies)
-        self.rotation_id[rows] = base + body[rows]
+        self.distance[rows] = np.where(sd.gap > 0.0, np.linalg.norm(x - sd.closest, axis=1), 0.0)
+        self.pose[rows] = len(self.poses)
+        self.poses.append((np.array([b.translation for b in bodies], dtype=float),
+                           np.array([b.rotation for b in bodies], dtype=float)))
         if self.last is None:
             self.last = sd
             return
@@ -111,18 +105,11 @@ def bounded_distances(x: np.ndarray, body: np.ndarray, bodies: list, clearance: 
     rows = np.flatnonzero(np.isnan(bound))
     clearance.queried += rows.size
     clearance.skipped += nc - rows.size
-    if rows.size == nc:
-        sd = query(x, rows)
-        clearance.record(rows, x, body, bodies, sd)
-        return SignedDistance(**{name: getattr(sd, name).copy() for name in sd.__dataclass_fields__})
-    if rows.size:
-        clearance.record(rows, x[rows], body, bodies, query(x[rows], rows))
-    last = clearance.last
-    skip = np.flatnonzero(~np.isnan(bound))
-    gap = last.gap.copy()
-    gap[skip] = bound[skip]
-    turning = last.turning.copy()
-    turning[skip] = False
+    if rows.size or clearance.last is None:
+        clearance.record(rows, x[rows], bodies, query(x[rows], rows))
+    last, skip = clearance.last, np.flatnonzero(~np.isnan(bound))
+    gap, turning = last.gap.copy(), last.turning.copy()
+    gap[skip], turning[skip] = bound[skip], False
     return SignedDistance(closest=last.closest.copy(), gap=gap, normal=last.normal.copy(),
                           triangle=last.triangle.copy(), feature=last.feature.copy(), edge=last.edge.copy(),
                           turning=turning)

@@ -44,9 +44,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpmx.contact import clearance
-from mpmx.contact.clearance import Clearance, bounded_distances
 from mpmx.compiled import _njit
+from mpmx.contact import clearance as clearance_module
+from mpmx.contact.clearance import Clearance, bounded_distances
 from mpmx.contact.features import SignedDistance
 from mpmx.grid import VERTEX_OFFSETS, StructuredGrid, q1_basis
 
@@ -109,7 +109,7 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
             lo, hi = body.bounds
             out = np.empty(8 * x.shape[0], dtype=np.int64)
             n = corners_near_box(np.ascontiguousarray(x), np.ascontiguousarray(l), CORNER_SIGNS,
-                                          lo - margins[j], hi + margins[j], out)
+                                 lo - margins[j], hi + margins[j], out)
             keep = out[:n]
         else:
             flat = (x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]).reshape(-1, 3)
@@ -124,8 +124,8 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
         X, cell = np.empty((k, 3)), np.empty(k, dtype=np.int64)
         nodes, N = np.empty((k, 8), dtype=np.int64), np.empty((k, 8))
         corner_cells(keep.astype(np.int64), np.ascontiguousarray(x), np.ascontiguousarray(l),
-                              CORNER_SIGNS, np.asarray(grid.origin, dtype=float), float(grid.h),
-                              np.asarray(grid.n, dtype=np.int64), X, cell, nodes, N)
+                     CORNER_SIGNS, np.asarray(grid.origin, dtype=float), float(grid.h),
+                     np.asarray(grid.n, dtype=np.int64), X, cell, nodes, N)
     else:
         X = x[keep // 8] + l[keep // 8] * CORNER_SIGNS[keep % 8]
         ijk, xi = grid.locate(X)
@@ -361,7 +361,7 @@ def _query(x: np.ndarray, body: np.ndarray, bodies: list) -> SignedDistance:
 def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predictor: bool = False) -> ContactState:
     """Contact state of the corners at current positions ``x`` (nc, 3) [m] (module doc)."""
     nc = corners.size
-    if corners.clearance is None and clearance.ENABLED:
+    if corners.clearance is None and clearance_module.ENABLED:
         corners.clearance = Clearance(nc)
     exact = None
     if corners.dynamic and corners.conserving and corners.gap_start is not None:
