@@ -338,7 +338,6 @@ def main() -> None:
         if "--cost" in args:
             folder = Path(tmp) / "cost"
             folder.mkdir()
-            sphere_stl(folder)
             cost_table(folder, rounds=int(args[args.index("--rounds") + 1]) if "--rounds" in args else 3)
 
 

@@ -29,8 +29,8 @@ from mpmx.contact.rigid import RigidBody
 from mpmx.errors import StepFailure
 from mpmx.fbar import FBarCells
 from mpmx.gimp import GimpBasis, StencilGroup, stencil_offsets
-from mpmx.kernel_runs import KernelRun, kernel_runs
 from mpmx.grid import StructuredGrid
+from mpmx.kernel_runs import KernelRun, kernel_runs
 from mpmx.materials import update as material_kernel
 from mpmx.points import GimpState
 from mpmx.tensor import det_inv3
@@ -169,6 +169,7 @@ class StepSystem:
         if self.corners is not None:
             self.corner_anchor = self.grid.cell_ijk(self.corners.cell)
         self.fbar = FBarCells(state, basis, self.grid) if fbar and state.size else None
+        self._kept_slots, self._kept_bytes = {}, 0  # :meth:`kept_slots`
         with self.timer("pattern"):
             self._build_pattern()
         if self.corners is not None:
@@ -349,15 +350,14 @@ class StepSystem:
     def kept_slots(self, key: tuple, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:
         """:meth:`_slots`, kept under ``key`` (the same stencils in every evaluation of the
         step) while the kept slots fit in :attr:`KEPT_SLOT_BYTES`."""
-        kept = self.__dict__.setdefault("_kept_slots", {})
-        slots = kept.get(key)
+        slots = self._kept_slots.get(key)
         if slots is None:
             slots = self._slots(anchor_node, offsets)
             if slots.size and slots.max() < np.iinfo(np.int32).max:
                 slots = slots.astype(np.int32)
-            used = sum(v.nbytes for v in kept.values())
-            if used + slots.nbytes <= self.KEPT_SLOT_BYTES:
-                kept[key] = slots
+            if self._kept_bytes + slots.nbytes <= self.KEPT_SLOT_BYTES:
+                self._kept_slots[key] = slots
+                self._kept_bytes += slots.nbytes
         return slots
 
     def _slots(self, anchor_node: np.ndarray, offsets: np.ndarray) -> np.ndarray:

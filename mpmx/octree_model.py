@@ -57,7 +57,11 @@ class OctreeRun:
     history: list = field(default_factory=list)  # (leaves, free nodes, GIMPs) per step
     stages: list = field(default_factory=list)  # (adaptivity, buffer [m]) per stage (Stages)
     layers: int = 0  # a leaf within this many of its widths of a surface is split (grading)
-    base_grid: StructuredGrid | None = None  # the base cells as a grid (the boundary planes' check)
+
+    @property
+    def base_grid(self) -> StructuredGrid:
+        """The base cells as a grid (the boundary planes' check, :func:`mpmx.simulation.simulate`)."""
+        return StructuredGrid(origin=self.base.origin, h=self.base.base_h, n=self.base.n)
 
     def refinement(self, stage: int) -> tuple[str, float]:
         """(adaptivity, refinement buffer [m]) of ``stage`` (0-based): its own, or the Mesh's."""
@@ -301,8 +305,7 @@ def build_octree_model(config: dict, comm):
     slabs = GimpSlabs.of_box(g_origin, g_extent, comm)
     run = OctreeRun(kind=kind, base=base, buffer=float(mesh_cfg.get("refinement buffer", 0.0)), next_gid=0,
                     slabs=slabs, per_cell=per, stages=stage_refinements(config),
-                    layers=int(mesh_cfg.get("refinement layers", 0)),
-                    base_grid=StructuredGrid(origin=origin, h=base_h, n=n))
+                    layers=int(mesh_cfg.get("refinement layers", 0)))
     tree = _refine_partial(step_tree(run, bodies), g_origin, g_origin + g_extent)
     state = gimps_on_leaves(tree, g_origin, g_extent, base.h, per)  # every rank: all of them
     run.next_gid = state.size

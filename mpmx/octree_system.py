@@ -402,7 +402,7 @@ class OctreeStepSystem:
         contact = None
         with self.timer("contact"):
             if self.corners is not None:
-                contact = self._contact(du, f_ext, data)
+                contact = self.leaf_corners.evaluate(du, self.bodies, f_ext, data)
         K = self.matrix(data) if tangent else None
         return f_int - f_ext, f_int, f_ext, K, trial, contact
 
@@ -415,16 +415,6 @@ class OctreeStepSystem:
 
             self._leaf_corners = LeafCorners(self.corners, self.slots, self.num_dofs, self._use_compiled)
         return self._leaf_corners
-
-    def _contact(self, du: np.ndarray, f_ext: np.ndarray, data: np.ndarray | None):
-        """The corners' contact state at ``du``, their forces added to ``f_ext`` and (``data``
-        not None) their stiffness to ``data`` (:meth:`LeafCorners.evaluate`)."""
-        return self.leaf_corners.evaluate(du, self.bodies, f_ext, data)
-
-    def _contact_data(self, contact, data: np.ndarray) -> None:
-        """The penetrating corners' stiffness on the AIJ values ``data``
-        (:meth:`mpmx.octree_loads.LeafCorners.stiffness`)."""
-        self.leaf_corners.stiffness(contact, data)
 
     def _gimps_compiled(self, du, trial, f_int, data) -> None:
         from mpmx.compiled import hencky_group

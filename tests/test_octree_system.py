@@ -169,7 +169,7 @@ def test_compiled_contact_stiffness_matches_numpy_twin(setup):
         du = 1e-3 * np.random.default_rng(5).normal(size=system.num_dofs)
         contact = narrow_phase(system.corners, du[system.corner_dofs], system.bodies)
         data = np.zeros(system.nnzb * 9)
-        system._contact_data(contact, data)
+        system.leaf_corners.stiffness(contact, data)
         out.append(data)
     assert 10 < contact.active.sum() and np.abs(out[0]).max() > 0.0
     assert np.abs(out[1] - out[0]).max() < 1e-14 * np.abs(out[0]).max()

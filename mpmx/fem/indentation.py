@@ -21,7 +21,7 @@ square root of ``growth`` doubles the cells per axis (:func:`refined`), which is
 
 The force is the z component of the contact force on the sphere, int kappa <R - r> (x - c)_z / r
 dA (a quarter of the whole block's, as the benchmark's MPM runs report theirs). Used by
-``bench/octree_sphere.py --fem``.
+``bench/sphere_fem_reference.py``.
 """
 from __future__ import annotations
 
