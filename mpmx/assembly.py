@@ -388,7 +388,8 @@ class StepSystem:
         trial = TrialState(F=np.empty((n, 3, 3)), J=np.empty(n), be=np.empty((n, 3, 3)),
                            sigma=np.empty((n, 3, 3)), deps_p=np.empty(n))
         compiled = self.compiled
-        if compiled:
+        plastic = not compiled and self.compiled_plastic
+        if compiled or plastic:
             if self.eig_hint is None:
                 self.eig_hint = np.empty((n, 3, 3))
                 self.eig_hint[:] = np.eye(3)
@@ -401,6 +402,8 @@ class StepSystem:
                 self.fbar.start(self, du, tangent)
         if compiled:
             self._gimps_compiled(du, trial, f_int, data)
+        elif plastic:
+            self._gimps_plastic(du, trial, f_int, data)
         else:
             for g, dofs in zip(self.basis.groups, self.group_dofs):
                 for lo in range(0, g.size, CHUNK):
@@ -442,13 +445,28 @@ class StepSystem:
     def compiled(self) -> bool:
         """Use the compiled Hencky kernel (:mod:`mpmx.compiled`): numba present, every material
         plain Hencky elasticity, no F-bar, and not switched off (``MPMX_COMPILED=0``)."""
-        import os
-
         from mpmx import compiled
         from mpmx.materials import Hencky
 
-        return (compiled.AVAILABLE and self.fbar is None and os.environ.get("MPMX_COMPILED", "1") != "0"
+        return (compiled.enabled() and self.fbar is None
                 and all(type(m) is Hencky for m in self.materials))
+
+    @cached_property
+    def _material_table(self) -> np.ndarray | None:
+        """The materials as rows of :func:`mpmx.plastic_kernel.material_table` (None if the
+        plastic kernel does not support one of them)."""
+        from mpmx.plastic_kernel import material_table
+
+        return material_table(self.materials)
+
+    @property
+    def compiled_plastic(self) -> bool:
+        """Use the compiled elasto-plastic kernel (:mod:`mpmx.plastic_kernel`) where the Hencky
+        kernel does not serve: numba present, every material Hencky, VonMises or
+        DruckerPrager (F-bar or not), and not switched off (``MPMX_COMPILED=0``)."""
+        from mpmx import compiled
+
+        return compiled.enabled() and self._material_table is not None
 
     @cached_property
     def kernel_runs(self) -> list["KernelRun"]:
@@ -484,6 +502,37 @@ class StepSystem:
                 raise StepFailure(f"GIMP {int(st.gid[gimp])} inverted (det F <= 0 or a "
                                   "non-positive eigenvalue of b_e)")
         trial.deps_p[:] = 0.0
+
+    def _gimps_plastic(self, du: np.ndarray, trial: TrialState, f_int: np.ndarray,
+                       data: np.ndarray | None) -> None:
+        """:meth:`_gimp_chunk` for all GIMPs with :func:`mpmx.plastic_kernel.principal_group`,
+        one compiled pass per :class:`KernelRun`; the F-bar cell sums go to :attr:`fbar`."""
+        from mpmx.plastic_kernel import principal_group
+
+        st, fb = self.state, self.fbar
+        mat = np.ascontiguousarray(st.material, dtype=np.int64)
+        none_i, none_f = np.zeros((0, 0), dtype=np.int64), np.zeros(0)
+        for run in self.kernel_runs:
+            g, guest = run.group, run.guest
+            lin, codes = self._stencil_tables(g.offsets)
+            if fb is not None:
+                bar = (True, fb.scale, fb.J_bar, fb.row, fb.index[fb._group[id(g)]],
+                       fb.index[fb._group[id(guest)]], fb.H, fb.G, fb.v_cell)
+            else:
+                bar = (False, none_f, none_f, np.zeros(0, dtype=np.int64), none_i, none_i, none_f, none_f, none_f)
+            with self.timer("assembly"):
+                bad = principal_group(du, self.local_block, g.gradS, g.gimps, st.be, st.F, st.v, mat,
+                                      self._material_table, g.anchor_node, lin, codes,
+                                      self.posmap, self.node_stride, self.codes, data is not None,
+                                      f_int, data if data is not None else np.zeros(0),
+                                      trial.F, trial.J, trial.be, trial.sigma, trial.deps_p, trial.Q, trial.Q,
+                                      run.order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo,
+                                      *bar)
+            if bad >= 0:
+                e = run.order[bad]
+                gimp = g.gimps[e] if e >= 0 else guest.gimps[-1 - e]
+                raise StepFailure(f"GIMP {int(st.gid[gimp])} inverted (det F <= 0 or a "
+                                  "non-positive eigenvalue of b_e)")
 
     def _gimp_chunk(self, g: StencilGroup, dofs: np.ndarray, sl: slice, du: np.ndarray,
                     trial: TrialState, f_int: np.ndarray, data: np.ndarray | None) -> None:

@@ -31,6 +31,14 @@ except ImportError:  # pragma: no cover - numba is a Debian package of the set-u
 AVAILABLE = numba is not None
 
 
+def enabled() -> bool:
+    """Whether the compiled kernels run: numba present and not switched off
+    (``MPMX_COMPILED=0``, which selects their numpy twins)."""
+    import os
+
+    return AVAILABLE and os.environ.get("MPMX_COMPILED", "1") != "0"
+
+
 def _njit(f=None, fastmath=False, parallel=False):
     if f is None:
         return lambda g: _njit(g, fastmath, parallel)

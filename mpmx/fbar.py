@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mpmx.compiled import _njit
 from mpmx.errors import StepFailure
 from mpmx.gimp import GimpBasis, stencil_offsets
 from mpmx.grid import StructuredGrid
@@ -87,7 +88,8 @@ class FBarCells:
         J_cell = np.bincount(self.row, weights=st.v * J, minlength=self.num_cells) / self.v_n
         self.J_bar = J_cell[self.row]
         self.dF = dF
-        self.dF_bar = dF * np.cbrt(self.J_bar / J)[:, None, None]
+        self.scale = np.cbrt(self.J_bar / J)  # dF_bar = scale dF
+        self.dF_bar = dF * self.scale[:, None, None]
         self.H = np.zeros(self.size)
         self.G = np.zeros(self.size)
         self.v_cell = np.zeros(self.num_cells)
@@ -107,8 +109,18 @@ class FBarCells:
         self.H += self._scatter(g, sl, gradx @ B.transpose(0, 2, 1))
 
     def assemble(self, system: "StepSystem", data: np.ndarray) -> None:
-        """Add the cells' H_c (x) g_c blocks to the matrix values ``data``."""
+        """Add the cells' H_c (x) g_c blocks to the matrix values ``data`` (compiled:
+        :func:`add_cell_blocks`; numpy: its twin, with the AIJ slots kept for the step)."""
+        from mpmx import compiled
+
         G = self.G / np.repeat(self.v_cell, 3 * self.nodes_per_cell)
+        if compiled.enabled():
+            for box in self.boxes:
+                lin, codes = system._stencil_tables(box.offsets)
+                add_cell_blocks(box.cells, self.offset, self.H, G,
+                                system._anchor_node(box.anchor).astype(np.int64), lin, codes,
+                                system.posmap, system.node_stride, system.codes, data)
+            return
         for box in self.boxes:
             b = len(box.offsets)
             step = max(1, (1 << 22) // (9 * b * b))
@@ -120,3 +132,24 @@ class FBarCells:
                 slots = system.kept_slots(("F-bar", id(box), lo), system._anchor_node(box.anchor[lo:lo + step]),
                                           box.offsets)
                 data += np.bincount(slots.ravel(), weights=K.ravel(), minlength=data.size)
+
+
+@_njit
+def add_cell_blocks(cells, offset, H, G, anchor, lin, codes, posmap, stride, ncodes, data):
+    """data += H_c[u, i] G_c[w, k] for the box cells ``cells`` (m,): H and G flat at
+    ``offset[c] + 3 node + i`` (:class:`FBarCells`), ``anchor`` (m,) the box's first node, the
+    box stencil's node shifts ``lin`` and pattern ``codes`` (PETSc's AIJ layout as
+    :func:`mpmx.compiled._flush`)."""
+    b = lin.shape[0]
+    for r in range(cells.shape[0]):
+        off = offset[cells[r]]
+        for u in range(b):
+            node = anchor[r] + lin[u]
+            row = node * ncodes
+            rs = stride[node]
+            for w in range(b):
+                base = np.int64(posmap[row + codes[u, w]])
+                for i in range(3):
+                    h = H[off + 3 * u + i]
+                    for k in range(3):
+                        data[base + rs * i + k] += h * G[off + 3 * w + k]

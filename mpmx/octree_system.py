@@ -359,17 +359,15 @@ class OctreeStepSystem:
     # ------------------------------------------------------------------ evaluation
     @property
     def compiled(self) -> bool:
-        """The compiled Hencky kernel: numba, every material plain Hencky, not switched off
+        """The compiled kernels: numba, every material one that :mod:`mpmx.plastic_kernel`
+        supports (plain Hencky everywhere: :func:`mpmx.compiled.hencky_group`), not switched off
         (``MPMX_COMPILED=0``), unless the constructor's ``compiled`` says otherwise."""
-        import os
-
         from mpmx import compiled
-        from mpmx.materials import Hencky
+        from mpmx.plastic_kernel import material_table
 
         if self._use_compiled is not None:
             return bool(self._use_compiled) and compiled.AVAILABLE
-        return (compiled.AVAILABLE and os.environ.get("MPMX_COMPILED", "1") != "0"
-                and all(type(m) is Hencky for m in self.materials))
+        return compiled.enabled() and material_table(self.materials) is not None
 
     def evaluate(self, du: np.ndarray, tangent: bool = True):
         """At ``du`` (free dofs): residual, internal and external forces, the PETSc tangent (or
@@ -417,12 +415,20 @@ class OctreeStepSystem:
         return self._leaf_corners
 
     def _gimps_compiled(self, du, trial, f_int, data) -> None:
+        """The GIMPs through :func:`mpmx.compiled.hencky_group` (every material plain Hencky)
+        or :func:`mpmx.plastic_kernel.principal_group`, one pass per stencil group."""
         from mpmx.compiled import hencky_group
+        from mpmx.materials import Hencky
+        from mpmx.plastic_kernel import material_table, principal_group
 
         st = self.state
-        lame = np.array([m.lame for m in self.materials])[st.material]
-        lam, mu = np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
-        none = np.zeros(0, dtype=np.int64)
+        none, none_f, none_2 = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 0), dtype=np.int64)
+        props = None
+        if all(type(m) is Hencky for m in self.materials):
+            lame = np.array([m.lame for m in self.materials])[st.material]
+            lam, mu = np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
+        else:
+            props, mat = material_table(self.materials), np.ascontiguousarray(st.material, dtype=np.int64)
         for g, posmap in zip(self.basis.groups, self.group_posmap):
             s = g.s
             lin = np.arange(s, dtype=np.int64)
@@ -432,11 +438,15 @@ class OctreeStepSystem:
             table = g.stencils.ravel().astype(np.int64)
             stride = self.row_stride[table]
             order = np.arange(g.size, dtype=np.int64)
-            bad = hencky_group(du, table, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu,
-                               anchor, lin, codes, posmap, stride, s, data is not None,
-                               f_int, data if data is not None else np.zeros(0),
-                               trial.F, trial.J, trial.be, trial.sigma, trial.Q, trial.Q,
-                               order, g.gradS[:0], none, none, none)
+            common = (anchor, lin, codes, posmap, stride, s, data is not None,
+                      f_int, data if data is not None else np.zeros(0), trial.F, trial.J, trial.be, trial.sigma)
+            if props is None:
+                bad = hencky_group(du, table, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu, *common,
+                                   trial.Q, trial.Q, order, g.gradS[:0], none, none, none)
+            else:  # no F-bar on the octree
+                bad = principal_group(du, table, g.gradS, g.gimps, st.be, st.F, st.v, mat, props, *common,
+                                      trial.deps_p, trial.Q, trial.Q, order, g.gradS[:0], none, none, none,
+                                      False, none_f, none_f, none, none_2, none_2, none_f, none_f, none_f)
             if bad >= 0:
                 raise StepFailure(f"GIMP {int(st.gid[g.gimps[bad]])} inverted (det F <= 0 or a "
                                   "non-positive eigenvalue of b_e)")

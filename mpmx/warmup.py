@@ -4,8 +4,9 @@ numba compiles each kernel of :mod:`mpmx.compiled` on its first call and caches 
 code next to the module (``mpmx/__pycache__``); with an empty cache that takes about 20 s on the
 2-core Debian VM, once. ``make setup`` runs this, so that the demo and a user's first run start
 warm. It runs the tutorial's contact cube for two increments without output in a temporary
-folder (which also fills FFCx's cache with the ghost-penalty form), then on an octree refined
-at the cube's face, then builds and searches the contact BVH of a small sphere.
+folder (which also fills FFCx's cache with the ghost-penalty form), then with von Mises and
+F-bar for one increment, then on an octree refined at the cube's face, then builds and searches
+the contact BVH of a small sphere.
 """
 from __future__ import annotations
 
@@ -29,6 +30,14 @@ def main() -> int:
         path = Path(tmp) / "input_data.json"
         path.write_text(json.dumps(data))
         mpmx.run(path, output_dir=Path(tmp) / "output", quiet=True)
+        # the elasto-plastic kernel (mpmx/plastic_kernel.py) and F-bar's: von Mises with F-bar
+        plastic = json.loads(json.dumps(data))
+        plastic["Solver"].update({"F-bar": "yes", "number of increments": 1})
+        layer = plastic["Material"]["layers"][0]
+        layer["type"] = "VonMises"
+        layer["assigned material properties"]["yield stress"] = 1.0e5
+        path.write_text(json.dumps(plastic))
+        mpmx.run(path, output_dir=Path(tmp) / "plastic", quiet=True)
         # the octree's kernels (mpmx/octree_compiled.py): the cube on leaves refined at its face
         data["Mesh"].update({"adaptivity": "rigid body surface", "dx refined": 0.2, "base element size": 0.4})
         path.write_text(json.dumps(data))

@@ -122,7 +122,7 @@ def test_ghost_penalty_vanishes_on_linear_fields_and_matches_dolfinx_on_equal_fa
     assert np.abs(K[np.ix_(order, order)] - 1e5 * Kref).max() < 1e-10 * np.abs(Kref).max() * 1e5
 
 
-def _system(setup, compiled: bool, du_scale: float = 1e-3):
+def _system(setup, compiled: bool, du_scale: float = 1e-3, materials=None):
     tree, mesh, st, basis, leaf, w = setup
     st = st.copy()
     st.be[:] = np.diag([1.01, 0.99, 1.02])  # a prestress, so the geometric term counts
@@ -136,7 +136,7 @@ def _system(setup, compiled: bool, du_scale: float = 1e-3):
     fill /= tree.sizes() ** 3
     cut = fill < 2.0  # every face: the ghost term in the tangent everywhere
     KG = ghost_face_entries(mesh, fill > 0, cut, 1e5)
-    return OctreeStepSystem(st, [Hencky(E=1e6, nu=0.3)], mesh, basis, KG, corners, [body],
+    return OctreeStepSystem(st, materials or [Hencky(E=1e6, nu=0.3)], mesh, basis, KG, corners, [body],
                             compiled=compiled)
 
 
@@ -155,6 +155,35 @@ def test_tangent_against_finite_difference(setup, compiled):
     fd = (system.evaluate(du + eps * d, False)[0] - system.evaluate(du - eps * d, False)[0]) / (2 * eps)
     err = np.linalg.norm(to_scipy(K) @ d - fd) / np.linalg.norm(fd)
     assert err < 1e-7
+
+
+@pytest.mark.parametrize("kind", ["VonMises", "DruckerPrager"])
+def test_plastic_kernel_on_leaves_equals_numpy(setup, kind):
+    """Elasto-plastic GIMPs on the leaves go through mpmx.plastic_kernel: the numpy path's r, K
+    and trial state, with plastic and elastic GIMPs among them."""
+    from mpmx.materials import DruckerPrager, VonMises
+
+    du = 3e-3 * np.random.default_rng(5).normal(size=_system(setup, False).num_dofs)
+    elastic = _system(setup, False).evaluate(du, False)[4]
+    tau = elastic.sigma * elastic.J[:, None, None]
+    p = np.trace(tau, axis1=1, axis2=2) / 3.0
+    q = np.sqrt(1.5 * np.sum((tau - p[:, None, None] * np.eye(3)) ** 2, axis=(1, 2)))
+    if kind == "VonMises":
+        model = VonMises(E=1e6, nu=0.3, yield_stress=float(np.median(q)))
+    else:
+        alpha = DruckerPrager(E=1e6, nu=0.3, phi=30.0, psi=10.0).cone[0]
+        k = float(np.median(q + alpha * p))
+        model = DruckerPrager(E=1e6, nu=0.3, phi=30.0, psi=10.0, c=k * 2.5 / (6.0 * np.cos(np.radians(30.0))))
+    fast, slow = (_system(setup, c, materials=[model]) for c in (True, False))
+    assert fast.compiled and not slow.compiled
+    (r1, _, _, K1, t1, _), (r2, _, _, K2, t2, _) = fast.evaluate(du), slow.evaluate(du)
+    assert np.linalg.norm(r1 - r2) <= 1e-12 * np.linalg.norm(r2)
+    K1, K2 = to_scipy(K1), to_scipy(K2)
+    assert abs(K1 - K2).max() <= 1e-12 * abs(K2).max()
+    for name in ("sigma", "be", "deps_p"):
+        a, b = getattr(t1, name), getattr(t2, name)
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max()), name
+    assert 0.2 < np.mean(t2.deps_p > 0) < 0.8
 
 
 def test_compiled_contact_stiffness_matches_numpy_twin(setup):

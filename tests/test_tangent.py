@@ -124,11 +124,12 @@ def test_kept_slots_give_the_same_matrix(tmp_path, monkeypatch):
     a fresh system that keeps none, bit for bit."""
     from mpmx.assembly import StepSystem
 
+    monkeypatch.setenv("MPMX_COMPILED", "0")  # the numpy path
     model = straddling_model(tmp_path)
     model.config["Solver"]["F-bar"] = "yes"
     setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
     system = setup.system
-    assert not system.compiled  # F-bar: the numpy path
+    assert not system.compiled and not system.compiled_plastic
     free, du, direction = free_increment(system, setup.fixed, np.random.default_rng(11), 1e-3)
     system.evaluate(np.zeros_like(du))[3].destroy()  # keeps the slots
     assert len(system._kept_slots) >= 2
