@@ -109,12 +109,13 @@ def estimate(config: dict[str, Any], available: float | None = None) -> MemoryEs
     state = float(n_gimps) * GIMP_STATE_BYTES
     assembly = float(min(n_gimps, CHUNK_GIMPS)) * STENCIL_DOFS * STENCIL_DOFS * 8
     matrix = float(nnz) * BYTES_PER_NONZERO
-    solver = solver_model.choose(kind, n_dofs, "mumps", None).kind
+    geometric = mesh.get("adaptivity", "none") == "none"  # the octree has no grid hierarchy
+    solver = solver_model.choose(kind, n_dofs, "mumps", None, geometric=geometric).kind
     mass = 2.0 * matrix + solver_model.solver_bytes("mumps", n_dofs) if _dynamic(config) else 0.0
     base = state + assembly + matrix + mass
     if (available is not None and solver not in solver_model.ITERATIVE
             and MARGIN * (base + solver_model.solver_bytes(solver, n_dofs)) > available):
-        solver = solver_model.iterative_for(kind)  # the solver does the same (LinearSolver)
+        solver = solver_model.iterative_for(kind, geometric)  # the solver does the same (LinearSolver)
     return MemoryEstimate(
         cells=cells, n_dofs=n_dofs, n_gimps=n_gimps, state_bytes=state, assembly_bytes=assembly,
         matrix_bytes=matrix, solver_bytes=solver_model.solver_bytes(solver, n_dofs), solver=solver,

@@ -328,6 +328,7 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
     from mpmx.checkpoint import read_checkpoint, write_checkpoint
     from mpmx.config import deprecation_notes
     from mpmx.fem import LinearSolver
+    from mpmx.fem.multigrid import hierarchy_of
     from mpmx.output.writer import OutputWriter
 
     comm = comm or MPI.COMM_WORLD
@@ -350,7 +351,8 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
                           tangent_is_symmetric(model),
                           modes=free_body.pad_modes(owned_modes(model.background), model.bodies, comm),
                           max_step=float(np.linalg.norm(model.grid.n * model.grid.h)),
-                          contacts=bool(model.bodies))
+                          contacts=bool(model.bodies),
+                          hierarchy=hierarchy_of(model.background) if model.octree is None else None)
     log_solver_notes(solver, log)
     if model.octree is not None:
         model.octree.solver = solver  # its rigid-body modes follow the octree's dofs

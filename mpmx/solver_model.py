@@ -14,6 +14,8 @@ The choices (`"linear solver"` in the input):
   rigid-body modes as near-null space, each Newton matrix solved to a relative 1e-12.
 - ``gamg-reuse``: the same preconditioner kept across Newton iterations and increments, the
   Krylov solves inexact as for the reuse of a factorisation (:data:`GAMG_REBUILD_ITERATIONS`).
+- ``cg-gmg``, ``gmg-reuse``: the same two with geometric multigrid on the structured background
+  grid (:mod:`mpmx.fem.multigrid`) in place of AMG; on the octree their AMG twins.
 - ``auto``: :func:`choose`, from the costs below and the memory.
 
 The model (seconds and bytes, n = dofs of the background mesh, G = GIMPs), fitted to a rigid
@@ -58,7 +60,8 @@ from dataclasses import dataclass
 
 DIRECT = ("mumps", "superlu_dist", "petsc-lu")
 REUSE = tuple(f"{d}-reuse" for d in DIRECT)
-ITERATIVE = ("cg-gamg", "gamg-reuse")
+GEOMETRIC = ("cg-gmg", "gmg-reuse")
+ITERATIVE = ("cg-gamg", "gamg-reuse") + GEOMETRIC
 KINDS = ("auto",) + DIRECT + REUSE + ITERATIVE
 
 #: reference size of the fits [dofs]
@@ -77,6 +80,12 @@ LU_APPLY_SECONDS_PER_ENTRY = 1.1e-9
 GAMG_SETUP_SECONDS_PER_DOF = 2.5e-5
 #: [s] per dof, one GAMG-preconditioned Krylov iteration
 GAMG_CYCLE_SECONDS_PER_DOF = 3.8e-6
+#: [s] per dof, geometric multigrid's set-up (the Galerkin coarse matrices) and one
+#: preconditioned Krylov iteration (V-cycle, one SOR sweep), and its iterations per solve
+#: (mpmx.fem.multigrid: the sphere's 27,783 dofs 0.9 s and 0.08 s, 12 iterations to 1e-8)
+GMG_SETUP_SECONDS_PER_DOF = 3.2e-5
+GMG_CYCLE_SECONDS_PER_DOF = 2.9e-6
+GMG_KRYLOV_PER_SOLVE = 12.0
 #: [s] per GIMP, what a Newton iteration costs besides the linear solve
 REST_SECONDS_PER_GIMP = 6.0e-6
 #: matrix entries per dof row of a deformed GIMP matrix (measured 250-314)
@@ -144,11 +153,13 @@ def seconds_per_iteration(kind: str, n_dofs: int) -> float:
     if kind in REUSE:
         apply = LU_APPLY_SECONDS_PER_ENTRY * factor_entries(n_dofs)
         return factor_seconds(n_dofs) / LU_ITERATIONS_PER_REBUILD + LU_KRYLOV_PER_SOLVE * apply
-    setup = GAMG_SETUP_SECONDS_PER_DOF * n_dofs
-    cycle = GAMG_CYCLE_SECONDS_PER_DOF * n_dofs
-    if kind == "cg-gamg":  # to 1e-12, a set-up per solve
-        return setup + 1.5 * GAMG_KRYLOV_PER_SOLVE * cycle
-    return setup / GAMG_ITERATIONS_PER_REBUILD + GAMG_KRYLOV_PER_SOLVE * cycle
+    geometric = kind in GEOMETRIC
+    setup = (GMG_SETUP_SECONDS_PER_DOF if geometric else GAMG_SETUP_SECONDS_PER_DOF) * n_dofs
+    cycle = (GMG_CYCLE_SECONDS_PER_DOF if geometric else GAMG_CYCLE_SECONDS_PER_DOF) * n_dofs
+    krylov = GMG_KRYLOV_PER_SOLVE if geometric else GAMG_KRYLOV_PER_SOLVE
+    if kind in ("cg-gamg", "cg-gmg"):  # to 1e-12, a set-up per solve
+        return setup + 1.5 * krylov * cycle
+    return setup / GAMG_ITERATIONS_PER_REBUILD + krylov * cycle
 
 
 @dataclass(frozen=True)
@@ -158,23 +169,30 @@ class Choice:
     fallback: str | None = None  # a direct solver to redo a failed iterative solve with
 
 
-def choose(kind: str, n_dofs: int, direct: str, available: float | None) -> Choice:
+def choose(kind: str, n_dofs: int, direct: str, available: float | None,
+           geometric: bool = False) -> Choice:
     """The solver for ``kind`` (the input's) on ``n_dofs`` dofs: ``direct`` is the direct
     package at hand (mumps, else superlu_dist in parallel or petsc-lu), ``available`` the
-    memory [bytes] (None: unknown, not limiting). ``auto``: factorise every matrix when that is
-    cheap (:data:`EXACT_MAX_FACTOR_SECONDS`), else the cheaper per Newton iteration of
-    ``<direct>-reuse`` and ``gamg-reuse`` (:func:`seconds_per_iteration`) among those that fit.
-    A direct solver whose factor does not fit (:data:`DIRECT_MEMORY_SHARE` of ``available``)
-    is never used: the iterative path takes its place, with a note."""
+    memory [bytes] (None: unknown, not limiting), ``geometric`` whether a grid hierarchy for
+    geometric multigrid exists (the uniform background; not the octree). ``auto``: factorise
+    every matrix when that is cheap (:data:`EXACT_MAX_FACTOR_SECONDS`), else the cheapest per
+    Newton iteration of ``<direct>-reuse`` and the multigrid reuse paths
+    (:func:`seconds_per_iteration`) among those that fit. A direct solver whose factor does not
+    fit (:data:`DIRECT_MEMORY_SHARE` of ``available``) is never used: the iterative path takes
+    its place, with a note; so does AMG for geometric multigrid without a grid hierarchy."""
     def fits(k: str) -> bool:
         return available is None or solver_bytes(k, n_dofs) <= DIRECT_MEMORY_SHARE * available
 
+    if kind in GEOMETRIC and not geometric:
+        twin = kind.replace("gmg", "gamg")
+        return Choice(twin, f"linear solver: {kind} needs the uniform background grid (no "
+                            f"octree): {twin} instead")
     if kind in ITERATIVE:
         return Choice(kind, "")
     if kind != "auto":
         if fits(kind):
             return Choice(kind, "")
-        other = iterative_for(kind)
+        other = iterative_for(kind, geometric)
         return Choice(other, f"linear solver: {kind} would need about "
                              f"{solver_bytes(kind, n_dofs) / 1e9:.3g} GB for its factorisation of "
                              f"{n_dofs} dofs, more than fits in the {_gb(available)} GB available: "
@@ -182,14 +200,15 @@ def choose(kind: str, n_dofs: int, direct: str, available: float | None) -> Choi
     reuse = f"{direct}-reuse"
     if factor_seconds(n_dofs) <= EXACT_MAX_FACTOR_SECONDS and fits(direct):
         return Choice(direct, "")
-    if fits(reuse) and seconds_per_iteration(reuse, n_dofs) <= seconds_per_iteration("gamg-reuse", n_dofs):
+    iterative = "gmg-reuse" if geometric else "gamg-reuse"
+    if fits(reuse) and seconds_per_iteration(reuse, n_dofs) <= seconds_per_iteration(iterative, n_dofs):
         return Choice(reuse, f"linear solver: auto chose {reuse} for {n_dofs} dofs (predicted "
                              f"{seconds_per_iteration(reuse, n_dofs):.3g} s per Newton iteration, "
-                             f"gamg-reuse {seconds_per_iteration('gamg-reuse', n_dofs):.3g} s)")
+                             f"{iterative} {seconds_per_iteration(iterative, n_dofs):.3g} s)")
     why = ("the factorisation would not fit in memory" if not fits(reuse) else
-           f"predicted {seconds_per_iteration('gamg-reuse', n_dofs):.3g} s per Newton iteration, "
+           f"predicted {seconds_per_iteration(iterative, n_dofs):.3g} s per Newton iteration, "
            f"{reuse} {seconds_per_iteration(reuse, n_dofs):.3g} s")
-    return Choice("gamg-reuse", f"linear solver: auto chose gamg-reuse for {n_dofs} dofs ({why})",
+    return Choice(iterative, f"linear solver: auto chose {iterative} for {n_dofs} dofs ({why})",
                   fallback=reuse if fits(reuse) else direct if fits(direct) else None)
 
 
@@ -197,6 +216,7 @@ def _gb(x: float | None) -> str:
     return "?" if x is None else f"{x / 1e9:.3g}"
 
 
-def iterative_for(kind: str) -> str:
+def iterative_for(kind: str, geometric: bool = False) -> str:
     """The iterative solver that takes the place of ``kind`` when its factor does not fit."""
-    return "cg-gamg" if kind in DIRECT else "gamg-reuse"
+    base = "cg-gmg" if geometric else "cg-gamg"
+    return base if kind in DIRECT else base.replace("cg-", "") + "-reuse"

@@ -143,6 +143,28 @@ def test_iterative_solver_gives_the_direct_answer(tmp_path, tutorial_run):
     assert [h.iterations for h in res.increments] == [h.iterations for h in tutorial_run.increments]
 
 
+def test_geometric_multigrid_on_2_ranks_gives_the_serial_answer(tmp_path):
+    """cg-gmg on 2 ranks (the coarse levels' nodes owned by the ranks of the fine nodes below
+    them, ILU(0) per rank in the smoother): the serial run's answer and Newton history."""
+    from test_multigrid import cube16
+
+    res = run_all(tmp_path, lambda d: (cube16(d), d["Solver"].update({"linear solver": "cg-gmg"})), (1, 2))
+    for a, b in zip(res[2]["summary"], res[1]["summary"]):
+        assert abs(a - b) <= 1e-8 * abs(b), (res[2]["summary"], res[1]["summary"])
+    assert res[2]["count"] == res[1]["count"] and res[2]["gids"] == res[1]["gids"]
+    # the same Newton history to the converged errors (5e-9): those are the CG tolerance's
+    # (1e-12), which the ranks' block-Jacobi ILU(0) reaches by another path, and the next
+    # increment starts from them
+    for e, f in zip(res[2]["errors"], res[1]["errors"], strict=True):
+        assert len(e) == len(f)
+        assert np.allclose(e, f, rtol=1e-6, atol=1e-8), (e, f)
+    serial, two = res[1]["solver"], res[2]["solver"]
+    assert serial["kind"] == two["kind"] == "cg-gmg" and serial["solves"] == two["solves"]
+    assert serial["krylov_iterations"] <= 10 * serial["solves"], serial
+    # the ranks' ILU(0) blocks smooth less than one ILU(0): measured 48 against 27 iterations
+    assert two["krylov_iterations"] <= 2 * serial["krylov_iterations"], (two, serial)
+
+
 def test_restart_on_two_ranks_is_bit_for_bit(tmp_path):
     def edit(d):
         larger_variant(d)

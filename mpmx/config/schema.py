@@ -506,7 +506,10 @@ SCHEMA: dict[str, Key] = {
             "non-symmetric tangent) with smoothed-aggregation AMG and the six rigid-body modes "
             "as near-null space, each matrix solved to 1e-12; `gamg-reuse`: that "
             "preconditioner kept across iterations and increments as the factorisations of "
-            "`-reuse`. `auto`: a direct solver (MUMPS if PETSc has it) on every matrix where a "
+            "`-reuse`. `cg-gmg`, `gmg-reuse`: the same two with geometric multigrid on the "
+            "uniform background grid (trilinear interpolations to grids coarsened by 2, "
+            "Galerkin coarse matrices, SOR smoothing) in place of AMG; on an octree their AMG "
+            "twins, with a note. `auto`: a direct solver (MUMPS if PETSc has it) on every matrix where a "
             "factorisation is predicted to take under 0.25 s (about 3,000 dofs), else the "
             "cheaper per Newton iteration of `mumps-reuse` and `gamg-reuse` by the cost model "
             "of `mpmx.solver_model` (measured on a 2-core machine with 23 GB: the reuse of a "
@@ -514,7 +517,7 @@ SCHEMA: dict[str, Key] = {
             "whose factorisation does not fit in memory: the iterative path takes its place, "
             "with a note in the log.",
                                 ("auto", "mumps", "superlu_dist", "petsc-lu", "mumps-reuse", "superlu_dist-reuse",
-                                 "petsc-lu-reuse", "cg-gamg", "gamg-reuse"), "auto"),
+                                 "petsc-lu-reuse", "cg-gamg", "gamg-reuse", "cg-gmg", "gmg-reuse"), "auto"),
         "max increment cuts": integer("How many times a failing increment may be halved "
                                       "(the smallest increment is 1 / (number of increments "
                                       "x 2^cuts)).", 8, ge=0, le=40),

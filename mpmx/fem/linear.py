@@ -52,6 +52,10 @@ class LinearSolver:
       after :data:`~mpmx.solver_model.GAMG_REBUILD_ITERATIONS` excess iterations, counted against
       the rate of a fresh set-up, its interpolation kept for the rebuilds of the same pattern),
       the solves to the true residual, at most :attr:`GAMG_ETA_MAX`.
+    - ``"cg-gmg"`` / ``"gmg-reuse"``: as ``cg-gamg`` / ``gamg-reuse`` with geometric multigrid
+      on the structured background grid instead of AMG (:mod:`mpmx.fem.multigrid`: trilinear
+      interpolations given as ``hierarchy``, Galerkin coarse operators, ILU(0) smoothing, LU on
+      the coarsest level). Without a ``hierarchy`` (the octree) their AMG twins take their place.
     - ``"auto"``: :func:`mpmx.solver_model.choose` from ``num_dofs`` and the memory available.
 
     A direct solver is never given a problem whose factorisation does not fit in memory: the
@@ -93,8 +97,9 @@ class LinearSolver:
 
     def __init__(self, comm: MPI.Comm, kind: str = "auto", num_dofs: int = 0, symmetric: bool = True,
                  modes: np.ndarray | None = None, max_step: float = np.inf, contacts: bool = False,
-                 available: float | None = None):
+                 available: float | None = None, hierarchy=None):
         self.comm = comm
+        self.hierarchy = hierarchy  # mpmx.fem.multigrid.GridHierarchy, or None
         self.modes = modes
         self.max_step = max_step  # [m] a correction beyond it (the mesh size) is checked for modes
         self.contacts = contacts  # contacts may hold what the boundary conditions leave free
@@ -107,7 +112,7 @@ class LinearSolver:
             "superlu_dist" if comm.size > 1 else "petsc-lu")
         if kind not in sm.ITERATIVE and num_dofs > 0:
             available = self._available(available)  # collective
-        choice = sm.choose(kind, num_dofs, direct, available)
+        choice = sm.choose(kind, num_dofs, direct, available, geometric=hierarchy is not None)
         if choice.note:
             self.notes.append(choice.note)
         self.fallback = choice.fallback
@@ -130,7 +135,7 @@ class LinearSolver:
         residual says little about the error of a penalty-stiffened system (the 32^3 cube of
         bench/newton_cost.py: a true residual of 1e-6 left a Newton error of 9e-2 where the
         exact step leaves 4.5e-3)."""
-        return self.GAMG_ETA_MAX if self.gamg else Forcing.ETA_MAX
+        return self.GAMG_ETA_MAX if self.multigrid else Forcing.ETA_MAX
 
     @property
     def inexact(self) -> bool:
@@ -140,8 +145,11 @@ class LinearSolver:
 
     def _configure(self, kind: str) -> None:
         self.kind = kind
-        self.reuse = kind in sm.REUSE or kind == "gamg-reuse"
-        self.gamg = kind in ("cg-gamg", "gamg-reuse")
+        self.reuse = kind in sm.REUSE or kind in ("gamg-reuse", "gmg-reuse")
+        self.multigrid = kind in sm.ITERATIVE  # AMG or geometric multigrid
+        self.geometric = kind in sm.GEOMETRIC
+        self._levels_key = None  # geometric: the pattern PCMG's levels were made for
+        self._interpolations = None  # geometric: the grid hierarchy's (PETSc), made once
         self.package = kind[:-len("-reuse")] if kind in sm.REUSE else kind
         self._P = None  # the kept preconditioner matrix (reuse), its pattern key
         self._P_key = None
@@ -151,19 +159,21 @@ class LinearSolver:
         self._fresh_rate = 0.0  # that of the first solve after a set-up (0: exact LU)
         self._check_ratio = self.TRUE_RESIDUAL_CHECK  # of the current solve
         self._factored_now = False  # the last solve made its factorisation
-        self.rebuild_iterations = (sm.GAMG_REBUILD_ITERATIONS if self.gamg else sm.LU_REBUILD_ITERATIONS)
+        self.rebuild_iterations = (sm.GAMG_REBUILD_ITERATIONS if self.multigrid else sm.LU_REBUILD_ITERATIONS)
         self.ksp = PETSc.KSP().create(self.comm)
         self.ksp.setOptionsPrefix(self._prefix)
         self.ksp_residual = None  # reuse: the end game's KSP (true residual), sharing the PC
         pc = self.ksp.getPC()
-        if self.gamg:
+        if self.geometric:
+            pc.setType("mg")
+        elif self.multigrid:
             pc.setType("gamg")
         else:
             pc.setType("lu")
             if self.package in ("mumps", "superlu_dist"):
                 pc.setFactorSolverType(self.package)
         if not self.reuse:
-            if self.gamg:
+            if self.multigrid:
                 self.ksp.setType("cg" if self.symmetric else "gmres")
                 if not self.symmetric:
                     self.ksp.setGMRESRestart(200)
@@ -176,11 +186,11 @@ class LinearSolver:
             self.ksp_residual = PETSc.KSP().create(self.comm)
             self.ksp_residual.setOptionsPrefix(self._prefix + "end_")
             self.ksp_residual.setPC(pc)
-            step_norm = (PETSc.KSP.NormType.UNPRECONDITIONED if self.gamg else
+            step_norm = (PETSc.KSP.NormType.UNPRECONDITIONED if self.multigrid else
                          PETSc.KSP.NormType.PRECONDITIONED)
             for ksp, norm in ((self.ksp, step_norm),
                               (self.ksp_residual, PETSc.KSP.NormType.UNPRECONDITIONED)):
-                if self.gamg and self.symmetric:
+                if self.multigrid and self.symmetric:
                     ksp.setType("cg")
                 else:
                     ksp.setType("gmres")
@@ -197,11 +207,46 @@ class LinearSolver:
     def _solver_options(self) -> dict:
         """PETSc options of the KSP/PC, under this solver's prefix (measured, see
         :mod:`mpmx.solver_model`)."""
-        if self.gamg:
+        if self.geometric:  # measured: see mpmx.fem.multigrid
+            return {"pc_mg_galerkin": "both"}  # the smoothers: _set_levels
+        if self.multigrid:
             # the interpolation of the first set-up of an increment serves its later set-ups
             # (only the Galerkin coarse matrices are recomputed)
             return {"pc_gamg_reuse_interpolation": "true"} if self.reuse else {}
         return {}
+
+    def _prepare_levels(self, A: PETSc.Mat) -> None:
+        """Geometric multigrid: PCMG's levels, interpolations and smoothers for the set-up on
+        ``A``, made at the first set-up and again for a matrix of another pattern (collective).
+        PETSc compares a new matrix's nonzero state with the old one's even when they are
+        different objects, so it would reuse the symbolic Galerkin products of the last pattern
+        (measured on the cube's second increment: 116 CG iterations instead of 39)."""
+        if not self.geometric:
+            return
+        key = _pattern_key(A)
+        if key == self._levels_key:
+            return
+        if self._levels_key is not None:
+            self.ksp.reset()
+        if self._interpolations is None:  # the grid's dofs, and the free bodies' past them
+            extra = A.getSize()[0] - 3 * self.hierarchy.owner[0].size
+            self._interpolations = self.hierarchy.petsc_interpolations(self.comm, extra)
+        pc = self.ksp.getPC()
+        pc.setMGLevels(len(self._interpolations) + 1)
+        for k, P in enumerate(self._interpolations):  # PCMG's level L - 1 is the finest
+            pc.setMGInterpolation(len(self._interpolations) - k, P)
+        for level in range(1, len(self._interpolations) + 1):  # one ILU(0) sweep before and after
+            smoother = pc.getMGSmoother(level)
+            smoother.setType("richardson")
+            # block Jacobi in parallel: ILU(0) on each rank's rows (PETSc's default sub-solver)
+            smoother.getPC().setType("ilu" if self.comm.size == 1 else "bjacobi")
+            smoother.setTolerances(max_it=1)
+        coarse = pc.getMGCoarseSolve()
+        coarse.setType("preonly")
+        coarse.getPC().setType("redundant" if self.comm.size > 1 else "lu")
+        with self._options(self._solver_options()):
+            self.ksp.setFromOptions()
+        self._levels_key = key
 
     @contextmanager
     def _options(self, values: dict):
@@ -230,6 +275,7 @@ class LinearSolver:
         return self._options(values)
 
     def _solve(self, A: PETSc.Mat, rhs: PETSc.Vec, x: PETSc.Vec) -> int:
+        self._prepare_levels(A)
         with self._factor_options():
             self.ksp.setOperators(A)
             t0 = time.perf_counter()
@@ -239,7 +285,7 @@ class LinearSolver:
             t0 = time.perf_counter()
             self.ksp.solve(rhs, x)
             self.stats.krylov_time += time.perf_counter() - t0
-        self.stats.krylov_iterations += self.ksp.getIterationNumber() if self.gamg else 0
+        self.stats.krylov_iterations += self.ksp.getIterationNumber() if self.multigrid else 0
         self._factored_now = True
         return self.ksp.getConvergedReason()
 
@@ -263,7 +309,7 @@ class LinearSolver:
         factorisation is then held to :attr:`TRUE_RESIDUAL_FIRST`); exact solvers ignore them."""
         t0 = time.perf_counter()
         fixed = fixed.astype(PETSc.IntType)
-        converted = self.gamg and "baij" in A.getType()
+        converted = self.multigrid and "baij" in A.getType()
         if converted:
             A = A.convert("aij")  # PETSc 3.18's GAMG has no BAIJ graph support (block size is kept)
         A.zeroRowsColumns(fixed, diag=1.0)
@@ -285,7 +331,7 @@ class LinearSolver:
                   true_residual: bool = False) -> None:
         if self.reuse:
             return self._solve_reusing(A, rhs, x, fixed, rtol, true_residual)
-        if self.gamg:
+        if self.multigrid:
             self._attach_modes(A, fixed)
         reason = self._solve(A, rhs, x)
         if reason < 0 and self.fallback is not None:  # auto: redo with the direct solver
@@ -311,7 +357,7 @@ class LinearSolver:
             self._rebuild(A, fixed)
         self._factored_now = fresh
         reason, step = self._krylov(ksp, A, rhs, x, rtol, fresh)
-        if not fresh and reason >= 0 and ksp is self.ksp and not self.gamg:
+        if not fresh and reason >= 0 and ksp is self.ksp and not self.multigrid:
             # the preconditioned residual measures the error only where the kept factor is
             # close to A (a matrix of another pattern may be far from it): the true residual
             # must have dropped too
@@ -375,7 +421,7 @@ class LinearSolver:
         if reason >= 0 and np.isfinite(step) and its > 0:
             rate = min(rtol, 1.0) ** (1.0 / its)  # reached at least (the iteration count only)
             if fresh:
-                self._fresh_rate = rate if self.gamg else 0.0  # a factorisation of A: exact
+                self._fresh_rate = rate if self.multigrid else 0.0  # a factorisation of A: exact
             self._rate = rate
             self._spent += max(its - _iterations(rtol, self._fresh_rate), 0.0)
         return reason, step
@@ -395,8 +441,9 @@ class LinearSolver:
             self._P = A.duplicate(copy=True)
             self._P_key = key
             self._P_nnz = _nonzeros(A)
-        if self.gamg:
+        if self.multigrid:
             self._attach_modes(self._P, fixed)
+        self._prepare_levels(self._P)
         with self._factor_options():
             # built on the kept copy alone: the smoothers of GAMG's finest level keep no A
             self.ksp.setOperators(self._P, self._P)
@@ -460,6 +507,9 @@ class LinearSolver:
         if self.ksp_residual is not None:
             self.ksp_residual.destroy()
         self.ksp.destroy()
+        for P in self._interpolations or []:
+            P.destroy()
+        self._interpolations = None
         self._ready = False
 
     def _check(self, A: PETSc.Mat, fixed: np.ndarray, reason: int, step: float) -> None:

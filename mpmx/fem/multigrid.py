@@ -1,0 +1,148 @@
+"""Geometric multigrid on the structured background grid: the trilinear interpolations between
+the grid and its coarsenings by 2, as PETSc matrices for PCMG (``"linear solver": "cg-gmg"`` and
+``"gmg-reuse"``, :class:`mpmx.fem.linear.LinearSolver`).
+
+The coarse operators are Galerkin's (P^T A P, made by PETSc), so the hierarchy needs only the
+interpolations: each coarse level halves the cells along every axis that has more than one
+(ceil(n / 2): a coarse node may lie one coarse cell beyond the domain), until the coarsest
+level has at most :data:`COARSEST_DOFS` dofs. A fine node at an even index along an axis is a
+coarse node, an odd one the mean of its two neighbours; in 3D the tensor product (up to 8
+coarse nodes). Trilinear interpolation reproduces every linear displacement field, the rigid
+modes among them, so no near-null space is needed (as smoothed aggregation does).
+
+Dof numbering: level 0 is the Newton matrix's (dof 3 b + c of the global block b, dolfinx's
+ownership ranges); a coarse node belongs to the rank that owns the fine node at its position,
+and each level numbers its nodes rank by rank. Dofs past the grid's (the free rigid bodies'
+6 each, owned by the last rank) are carried to every level unchanged.
+
+Measured (2-core VM, CG to 1e-8, SOR smoothing): the 32^3 cube's first Newton matrix (107,811
+dofs, 8.2 M entries) 6 iterations, 0.25 s set-up + 0.5 s, where CG + GAMG takes 51 iterations,
+1.0 + 4.4 s; the pressed sphere's (27,783 dofs, 7.0 M entries, penalty 50) 12 iterations,
+0.9 + 1.0 s (GAMG 52, 0.8 + 5.0 s). See bench/newton_cost.py.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+#: the coarsest level has at most this many grid dofs (solved by LU)
+COARSEST_DOFS = 3000
+
+
+def level_cells(n: np.ndarray) -> list[np.ndarray]:
+    """Cells per axis of each level, finest first: halved (ceil) along the axes with more than
+    one cell, until the nodes of a level hold at most :data:`COARSEST_DOFS` dofs or no axis
+    can be halved."""
+    levels = [np.asarray(n, dtype=np.int64)]
+    while 3 * np.prod(levels[-1] + 1) > COARSEST_DOFS and np.any(levels[-1] > 1):
+        m = levels[-1]
+        levels.append(np.where(m > 1, (m + 1) // 2, m))
+    return levels
+
+
+def _axis_weights(n_fine: int, n_coarse: int) -> sp.csr_matrix:
+    """(n_fine + 1, n_coarse + 1) linear interpolation along one axis (identity if not halved)."""
+    i = np.arange(n_fine + 1)
+    if n_coarse == n_fine:
+        return sp.identity(n_fine + 1, format="csr")
+    odd = i % 2 == 1
+    rows = np.concatenate([i[~odd], i[odd], i[odd]])
+    cols = np.concatenate([i[~odd] // 2, i[odd] // 2, i[odd] // 2 + 1])
+    vals = np.concatenate([np.ones((~odd).sum()), np.full(odd.sum(), 0.5), np.full(odd.sum(), 0.5)])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n_fine + 1, n_coarse + 1))
+
+
+def node_interpolation(n_fine: np.ndarray, n_coarse: np.ndarray) -> sp.csr_matrix:
+    """(fine nodes, coarse nodes) trilinear interpolation, structured ids (x fastest)."""
+    Px, Py, Pz = (_axis_weights(int(a), int(b)) for a, b in zip(n_fine, n_coarse))
+    return sp.kron(Pz, sp.kron(Py, Px), format="csr")
+
+
+def _ids(n: np.ndarray) -> np.ndarray:
+    """(num nodes, 3) ijk of the structured nodes of ``n`` cells per axis, x fastest."""
+    m = n + 1
+    k, j, i = np.meshgrid(np.arange(m[2]), np.arange(m[1]), np.arange(m[0]), indexing="ij")
+    return np.stack([i.ravel(), j.ravel(), k.ravel()], axis=1)
+
+
+class GridHierarchy:
+    """The interpolations of :func:`level_cells`'s levels, numbered as described above.
+
+    ``n`` cells per axis of the background grid, ``node_block`` (fine nodes,) its global block of
+    each structured node, ``block_ranges`` (ranks, 2) each rank's owned blocks, ``rank``. The
+    level numberings are computed alike on every rank (a coarse level has 1/8 of the nodes)."""
+
+    def __init__(self, n: np.ndarray, node_block: np.ndarray, block_ranges: np.ndarray, rank: int):
+        self.cells = level_cells(n)
+        self.rank = rank
+        self.block_ranges = np.asarray(block_ranges, dtype=np.int64).reshape(-1, 2)
+        starts = self.block_ranges[:, 0]
+        fine_owner = np.searchsorted(starts, node_block, side="right") - 1  # (fine nodes,)
+        self.owner = [fine_owner]  # per level: owning rank of each structured node
+        self.number = [node_block]  # per level: global node (block) number of each structured node
+        scale = np.ones(3, dtype=np.int64)
+        n0 = self.cells[0]
+        for fine, coarse in zip(self.cells[:-1], self.cells[1:]):
+            scale = scale * np.where(coarse < fine, 2, 1)
+            pos = np.minimum(_ids(coarse) * scale, n0)  # the fine node at each coarse node
+            owner = fine_owner[pos[:, 0] + (n0[0] + 1) * (pos[:, 1] + (n0[1] + 1) * pos[:, 2])]
+            order = np.lexsort((np.arange(owner.size), owner))
+            number = np.empty(owner.size, dtype=np.int64)
+            number[order] = np.arange(owner.size)
+            self.owner.append(owner)
+            self.number.append(number)
+
+    @property
+    def num_levels(self) -> int:
+        return len(self.cells)
+
+    def local_interpolation(self, level: int, extra: int) -> tuple[sp.csr_matrix, tuple, tuple]:
+        """The rows this rank owns of the interpolation from level ``level + 1`` to ``level``, in
+        global dof numbers: (CSR (owned rows, all coarse dofs), (owned rows, rows), (owned
+        columns, columns)); ``extra`` dofs past the grid's are carried unchanged (last rank)."""
+        fine, coarse = self.cells[level], self.cells[level + 1]
+        P = node_interpolation(fine, coarse)
+        owner_f, owner_c = self.owner[level], self.owner[level + 1]
+        mine = np.flatnonzero(owner_f == self.rank)
+        mine = mine[np.argsort(self.number[level][mine])]  # owned rows in global order
+        rows = P[mine].tocoo()
+        col_nodes = self.number[level + 1][rows.col]
+        n_rows_local, n_cols_local = 3 * mine.size, 3 * int(np.sum(owner_c == self.rank))
+        n_rows, n_cols = 3 * owner_f.size, 3 * owner_c.size
+        r = (3 * rows.row[:, None] + np.arange(3)).ravel()
+        c = (3 * col_nodes[:, None] + np.arange(3)).ravel()
+        v = np.repeat(rows.data, 3)
+        last = self.rank == len(self.block_ranges) - 1
+        if extra:
+            if last:
+                r = np.concatenate([r, n_rows_local + np.arange(extra)])
+                c = np.concatenate([c, n_cols + np.arange(extra)])
+                v = np.concatenate([v, np.ones(extra)])
+                n_rows_local += extra
+                n_cols_local += extra
+            n_rows += extra
+            n_cols += extra
+        M = sp.csr_matrix((v, (r, c)), shape=(n_rows_local, n_cols))
+        M.sort_indices()
+        return M, (n_rows_local, n_rows), (n_cols_local, n_cols)
+
+    def petsc_interpolations(self, comm, extra: int = 0) -> list:
+        """PETSc AIJ interpolations, finest first (level l + 1 -> l), on ``comm`` (petsc4py)."""
+        from petsc4py import PETSc
+
+        out = []
+        for level in range(self.num_levels - 1):
+            M, rows, cols = self.local_interpolation(level, extra)
+            P = PETSc.Mat().createAIJ(size=(rows, cols), csr=(M.indptr.astype(PETSc.IntType),
+                                                             M.indices.astype(PETSc.IntType), M.data),
+                                      comm=comm)
+            P.assemble()
+            out.append(P)
+        return out
+
+
+def hierarchy_of(bg) -> GridHierarchy:
+    """The :class:`GridHierarchy` of a uniform background (:class:`mpmx.fem.background.Background`);
+    collective (the block ranges are gathered)."""
+    ranges = np.array(bg.comm.allgather(tuple(bg.block_range)), dtype=np.int64)
+    return GridHierarchy(bg.grid.n, bg.node_block, ranges, bg.comm.rank)

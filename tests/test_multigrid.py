@@ -1,0 +1,118 @@
+"""Geometric multigrid on the background grid (mpmx.fem.multigrid, "cg-gmg" / "gmg-reuse"):
+the levels, the interpolations (exact on linear fields, numbered alike on any rank count), and
+runs that give the direct solver's answer in a few Krylov iterations per solve."""
+import json
+
+import numpy as np
+import pytest
+
+from mpmx.fem import multigrid
+from mpmx.fem.multigrid import GridHierarchy, level_cells, node_interpolation
+
+from conftest import write_input
+
+
+def test_levels_halve_the_axes_that_have_cells():
+    assert [tuple(c) for c in level_cells(np.array([32, 32, 32]))] == [(32, 32, 32), (16, 16, 16), (8, 8, 8)]
+    # odd counts round up; a single cell along an axis stays one; the tutorial's 2^3: one level
+    assert [tuple(c) for c in level_cells(np.array([41, 1, 30]))] == [(41, 1, 30), (21, 1, 15)]
+    assert len(level_cells(np.array([2, 2, 2]))) == 1
+
+
+@pytest.mark.parametrize("n_fine", [(8, 6, 4), (7, 1, 5)])
+def test_interpolation_is_exact_on_linear_fields(n_fine):
+    """Trilinear interpolation from the coarse nodes (at twice the spacing; one beyond the
+    domain where the count is odd) reproduces a linear field at every fine node, and its rows
+    sum to one."""
+    n_fine = np.array(n_fine)
+    n_coarse = level_cells(n_fine)[1] if len(level_cells(n_fine)) > 1 else np.where(n_fine > 1, (n_fine + 1) // 2, n_fine)
+    P = node_interpolation(n_fine, n_coarse)
+    step = np.where(n_coarse < n_fine, 2.0, 1.0)
+    xc = multigrid._ids(n_coarse) * step  # coarse node positions in fine spacings
+    xf = multigrid._ids(n_fine).astype(float)
+    a, g = 0.3, np.array([1.0, -2.0, 0.5])
+    assert np.allclose(P @ (a + xc @ g), a + xf @ g, rtol=0, atol=1e-12)
+    assert np.allclose(np.asarray(P.sum(axis=1)).ravel(), 1.0)
+    assert np.abs(P @ xc[:, 0] ** 2 - xf[:, 0] ** 2).max() > 0.5  # not exact beyond (multi)linear
+
+
+def test_ranks_split_the_serial_interpolation():
+    """Two ranks' rows of each level's interpolation, in their global numbering, are the serial
+    interpolation's rows and columns renumbered: the same operator, whatever the ownership;
+    the free bodies' dofs (last rank) are carried unchanged."""
+    n = np.array([8, 6, 4])
+    nodes = np.prod(n + 1)
+    rng = np.random.default_rng(1)
+    node_block = rng.permutation(nodes)  # dolfinx's numbering of the structured nodes
+    serial = GridHierarchy(n, node_block, np.array([[0, nodes]]), 0)
+    ranges = np.array([[0, 140], [140, nodes]])
+    two = [GridHierarchy(n, node_block, ranges, r) for r in (0, 1)]
+    extra = 6
+    for level in range(serial.num_levels - 1):
+        S = serial.local_interpolation(level, extra)[0].toarray()
+        rows = [h.local_interpolation(level, extra) for h in two]
+        assert rows[0][1][1] == rows[1][1][1] == S.shape[0]
+        assert rows[0][2][0] + rows[1][2][0] == S.shape[1]  # the columns split between ranks
+        D = np.vstack([r[0].toarray() for r in rows])  # global rows of the 2-rank numbering
+        # renumber: the serial numbering of each global row/column of the 2-rank one
+        row_map = _dof_map(serial.number[level], two[0].number[level], extra)
+        col_map = _dof_map(serial.number[level + 1], two[0].number[level + 1], extra)
+        assert np.array_equal(D, S[np.ix_(row_map, col_map)])
+        assert np.array_equal(rows[1][0].toarray()[-extra:, -extra:], np.eye(extra))
+
+
+def _dof_map(serial_number, parallel_number, extra):
+    """For each dof of the parallel numbering, the serial dof of the same node and component."""
+    node_of_parallel = np.argsort(parallel_number)
+    dofs = (3 * serial_number[node_of_parallel][:, None] + np.arange(3)).ravel()
+    return np.concatenate([dofs, 3 * serial_number.size + np.arange(extra)])
+
+
+def cube16(d):
+    """The tutorial's compaction on 16^3 cells of 0.05 m (14,739 dofs, three grid levels):
+    the plate pressed 0.8 mm in 2 increments (its second increment's GIMPs straddle faces:
+    another matrix pattern), penalty factor 1000."""
+    d["Mesh"]["dx refined"] = 0.05
+    d["Rigid body"]["prescribed displacement z"] = -0.0008
+    d["Rigid body"]["normal penalty factor"] = 1000
+    d["Solver"]["number of increments"] = 2
+    d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+
+
+def test_geometric_multigrid_gives_the_direct_answer(tmp_path):
+    """cg-gmg and gmg-reuse reach the answer of exact MUMPS solves (the summary to 1e-8) with at
+    most 10 CG iterations per solve, in the second increment too: PCMG's levels are made anew
+    for a matrix of another pattern (with the last pattern's Galerkin products it took 116)."""
+    import mpmx
+
+    results = {}
+    for kind in ("mumps", "cg-gmg", "gmg-reuse"):
+        path = write_input(tmp_path / kind, lambda d: (cube16(d), d["Solver"].update({"linear solver": kind})))
+        results[kind] = mpmx.run(path, output_dir=tmp_path / kind / "out", quiet=True)
+    ref = results["mumps"]
+    for kind in ("cg-gmg", "gmg-reuse"):
+        res = results[kind]
+        assert res.solver["kind"] == kind
+        for a, b in zip(res.summary.values(), ref.summary.values()):
+            assert a == pytest.approx(b, rel=1e-8), (kind, res.summary, ref.summary)
+        assert res.solver["krylov_iterations"] <= 10 * res.solver["solves"], res.solver
+    assert results["cg-gmg"].solver["factorizations"] == results["cg-gmg"].solver["solves"] == 4
+
+
+def test_geometric_multigrid_on_the_octree_is_amg(tmp_path):
+    """An octree has no grid hierarchy: cg-gmg runs as cg-gamg, and the log says so."""
+    from mpmx.solver_model import choose
+
+    choice = choose("cg-gmg", 10_000, "mumps", None, geometric=False)
+    assert choice.kind == "cg-gamg" and "octree" in choice.note
+    assert choose("gmg-reuse", 10_000, "mumps", None, geometric=False).kind == "gamg-reuse"
+    assert choose("cg-gmg", 10_000, "mumps", None, geometric=True).kind == "cg-gmg"
+
+
+def test_solver_key_accepts_the_multigrid_kinds(tmp_path):
+    from mpmx.config.loader import load_config
+
+    for kind in ("cg-gmg", "gmg-reuse"):
+        path = write_input(tmp_path, lambda d: d["Solver"].update({"linear solver": kind}))
+        assert load_config(path)["Solver"]["linear solver"] == kind
+    assert json.loads(path.read_text())["Solver"]["linear solver"] == "gmg-reuse"
