@@ -212,7 +212,7 @@ BAD = {
     "wrong solver": (_set("Solver", "linear solver", "petsc"),
                      "Solver.linear solver: expected one of 'auto', 'mumps', 'superlu_dist', "
                      "'petsc-lu', 'mumps-reuse', 'superlu_dist-reuse', 'petsc-lu-reuse', "
-                     "'cg-gamg', 'gamg-reuse', got 'petsc'"),
+                     "'cg-gamg', 'gamg-reuse', 'cg-gmg', 'gmg-reuse', got 'petsc'"),
     "block not an object": (lambda d: d.update({"Mesh": 5}),
                             "Mesh: expected an object {...}, got 5"),
     "empty layers": (_set("Material", "layers", []),
@@ -566,7 +566,7 @@ def test_memory_counts_the_lu_fill_and_never_sends_a_direct_solver_what_does_not
                                              + 100 * 8 * est.n_dofs)
     short = int(0.5 * est.total_bytes)  # the factor does not fit
     small = resources.estimate(config, available=short)
-    assert small.solver == "gamg-reuse" and small.total_bytes < short
+    assert small.solver == "gmg-reuse" and small.total_bytes < short  # the uniform grid's multigrid
     resources.check_memory(config, available=short)  # fits on the iterative path: accepted
     choice = solver_model.choose("mumps-reuse", est.n_dofs, "mumps", short)
     assert choice.kind == "gamg-reuse" and "more than fits" in choice.note
@@ -587,7 +587,7 @@ def test_huge_mesh_is_refused_at_once(tmp_path: Path, tutorial: dict) -> None:
     finally:
         tracemalloc.stop()
     assert line.startswith("Mesh, Initial GIMP distribution: the run (8e+09 cells, 2.4e+10 dofs, "
-                           "64 GIMPs, linear solver gamg-reuse) needs about 4.49e+05 GB, this "
+                           "64 GIMPs, linear solver gmg-reuse) needs about 4.49e+05 GB, this "
                            "machine has "), line
     assert line.endswith(" GB available (MemAvailable in /proc/meminfo)"), line
     assert elapsed < 1.0 and peak < 50e6, (elapsed, peak)

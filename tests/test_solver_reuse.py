@@ -188,6 +188,10 @@ def test_auto_chooses_from_the_cost_and_the_memory():
         choice = sm.choose(kind, 27_783, "mumps", 1e9)
         assert choice.kind == instead and "more than fits" in choice.note
     assert sm.solver_bytes("mumps-reuse", 27_783) > sm.solver_bytes("mumps", 27_783) > 0.7e9
+    # on the uniform grid the iterative path is geometric multigrid
+    for kind, instead in (("mumps", "cg-gmg"), ("mumps-reuse", "gmg-reuse")):
+        assert sm.choose(kind, 27_783, "mumps", 1e9, geometric=True).kind == instead
+    assert sm.choose("auto", 2_000_000, "mumps", 20e9, geometric=True).kind == "gmg-reuse"
 
 
 def test_a_direct_solver_that_does_not_fit_falls_back_with_a_note():
