@@ -18,8 +18,8 @@ r-tree contact search, MUMPS up to 30,000 dofs, CG + GAMG beyond; its ghost pena
 one before issue 13, so its forces differ from the others' by that). 'before' is today's
 Newton and solver of main before the issue-15 changes: every Newton matrix factorised (cg-gamg
 for the cube), the line search only on the retry of a failed increment, no predictor. 'after'
-is this version: the linear solver given (default auto, which takes mumps-reuse for the sphere
-and the cube; the footing's factorisations take 0.1 s, auto factorises each, mumps-reuse is
+is this version: the linear solver given (default auto, which takes cg-gmg, geometric multigrid,
+for the sphere and the cube; the footing's factorisations take 0.1 s, auto factorises each, mumps-reuse is
 shown), its default line search (the footing's input asks for "always"), and the predictor for
 the cube (not for the sphere: its faceted contact has several equilibria a few tenths of a
 percent apart, and the predicted path reached another one: 32 instead of 43 iterations, the

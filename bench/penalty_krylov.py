@@ -9,6 +9,7 @@ reuse solvers the factorisations (or AMG set-ups) per Newton iteration. The solv
 printed for each run: the solvers of one penalty give the same answer (to 1e-6).
 
 Run: .venv/bin/python bench/penalty_krylov.py [--h 0.1] [--penalties 50 500 5000 10000]
+     [--solvers cg-gamg gamg-reuse mumps-reuse cg-gmg gmg-reuse]
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ ROOT = Path(__file__).resolve().parent
 sys.path.insert(0, str(ROOT))
 from newton_cost import sphere_input  # noqa: E402
 
-SOLVERS = ("cg-gamg", "gamg-reuse", "mumps-reuse")
+SOLVERS = ("cg-gamg", "gamg-reuse", "mumps-reuse", "cg-gmg", "gmg-reuse")
 
 
 def run(folder: Path, h: float, penalty: float, kind: str) -> dict:
@@ -50,12 +51,13 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--h", type=float, default=0.1)
     ap.add_argument("--penalties", nargs="*", type=float, default=[50, 500, 5000, 10000])
+    ap.add_argument("--solvers", nargs="*", default=list(SOLVERS), choices=SOLVERS)
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for p in args.penalties:
-            for kind in SOLVERS:
+            for kind in args.solvers:
                 try:
                     rows.append(run(folder, args.h, p, kind))
                 except Exception as exc:  # a failed run is a row too

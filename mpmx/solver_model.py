@@ -80,12 +80,18 @@ LU_APPLY_SECONDS_PER_ENTRY = 1.1e-9
 GAMG_SETUP_SECONDS_PER_DOF = 2.5e-5
 #: [s] per dof, one GAMG-preconditioned Krylov iteration
 GAMG_CYCLE_SECONDS_PER_DOF = 3.8e-6
-#: [s] per dof, geometric multigrid's set-up (the Galerkin coarse matrices) and one
-#: preconditioned Krylov iteration (V-cycle, one SOR sweep), and its iterations per solve
-#: (mpmx.fem.multigrid: the sphere's 27,783 dofs 0.9 s and 0.08 s, 12 iterations to 1e-8)
-GMG_SETUP_SECONDS_PER_DOF = 3.2e-5
-GMG_CYCLE_SECONDS_PER_DOF = 2.9e-6
-GMG_KRYLOV_PER_SOLVE = 12.0
+#: [s] per dof, geometric multigrid's set-up (its levels made anew: the Galerkin coarse
+#: matrices, ILU(0) of every level) and one preconditioned Krylov iteration (V-cycle, one
+#: ILU(0) sweep each way); its Krylov iterations per solve to 1e-12 with a set-up of that
+#: matrix (cg-gmg), and per solve and Newton iterations per set-up with a kept one
+#: (gmg-reuse). Measured on the pressed sphere (27,783 dofs, 251 entries per row): 0.57 s,
+#: 0.087 s, 7.4 (cg-gmg: 312 iterations in 42 solves), 13 and 1.6 (gmg-reuse: 539 in 42, 27
+#: set-ups). The 32^3 cube's matrices (77-125 entries per row) cost less per dof.
+GMG_SETUP_SECONDS_PER_DOF = 2.05e-5
+GMG_CYCLE_SECONDS_PER_DOF = 3.1e-6
+GMG_KRYLOV_EXACT = 7.5
+GMG_KRYLOV_PER_SOLVE = 13.0
+GMG_ITERATIONS_PER_REBUILD = 1.6
 #: [s] per GIMP, what a Newton iteration costs besides the linear solve
 REST_SECONDS_PER_GIMP = 6.0e-6
 #: matrix entries per dof row of a deformed GIMP matrix (measured 250-314)
@@ -153,13 +159,16 @@ def seconds_per_iteration(kind: str, n_dofs: int) -> float:
     if kind in REUSE:
         apply = LU_APPLY_SECONDS_PER_ENTRY * factor_entries(n_dofs)
         return factor_seconds(n_dofs) / LU_ITERATIONS_PER_REBUILD + LU_KRYLOV_PER_SOLVE * apply
-    geometric = kind in GEOMETRIC
-    setup = (GMG_SETUP_SECONDS_PER_DOF if geometric else GAMG_SETUP_SECONDS_PER_DOF) * n_dofs
-    cycle = (GMG_CYCLE_SECONDS_PER_DOF if geometric else GAMG_CYCLE_SECONDS_PER_DOF) * n_dofs
-    krylov = GMG_KRYLOV_PER_SOLVE if geometric else GAMG_KRYLOV_PER_SOLVE
-    if kind in ("cg-gamg", "cg-gmg"):  # to 1e-12, a set-up per solve
-        return setup + 1.5 * krylov * cycle
-    return setup / GAMG_ITERATIONS_PER_REBUILD + krylov * cycle
+    if kind in GEOMETRIC:
+        setup, cycle = GMG_SETUP_SECONDS_PER_DOF * n_dofs, GMG_CYCLE_SECONDS_PER_DOF * n_dofs
+        if kind == "cg-gmg":  # to 1e-12, a set-up per solve
+            return setup + GMG_KRYLOV_EXACT * cycle
+        return setup / GMG_ITERATIONS_PER_REBUILD + GMG_KRYLOV_PER_SOLVE * cycle
+    setup = GAMG_SETUP_SECONDS_PER_DOF * n_dofs
+    cycle = GAMG_CYCLE_SECONDS_PER_DOF * n_dofs
+    if kind == "cg-gamg":  # to 1e-12, a set-up per solve
+        return setup + 1.5 * GAMG_KRYLOV_PER_SOLVE * cycle
+    return setup / GAMG_ITERATIONS_PER_REBUILD + GAMG_KRYLOV_PER_SOLVE * cycle
 
 
 @dataclass(frozen=True)
@@ -175,9 +184,10 @@ def choose(kind: str, n_dofs: int, direct: str, available: float | None,
     package at hand (mumps, else superlu_dist in parallel or petsc-lu), ``available`` the
     memory [bytes] (None: unknown, not limiting), ``geometric`` whether a grid hierarchy for
     geometric multigrid exists (the uniform background; not the octree). ``auto``: factorise
-    every matrix when that is cheap (:data:`EXACT_MAX_FACTOR_SECONDS`), else the cheapest per
-    Newton iteration of ``<direct>-reuse`` and the multigrid reuse paths
-    (:func:`seconds_per_iteration`) among those that fit. A direct solver whose factor does not
+    every matrix when that is cheap (:data:`EXACT_MAX_FACTOR_SECONDS`), else the cheaper per
+    Newton iteration (:func:`seconds_per_iteration`) of ``<direct>-reuse``, if it fits, and the
+    iterative path: the cheaper of ``cg-gmg`` and ``gmg-reuse`` on the uniform grid,
+    ``gamg-reuse`` on the octree. A direct solver whose factor does not
     fit (:data:`DIRECT_MEMORY_SHARE` of ``available``) is never used: the iterative path takes
     its place, with a note; so does AMG for geometric multigrid without a grid hierarchy."""
     def fits(k: str) -> bool:
@@ -200,7 +210,8 @@ def choose(kind: str, n_dofs: int, direct: str, available: float | None,
     reuse = f"{direct}-reuse"
     if factor_seconds(n_dofs) <= EXACT_MAX_FACTOR_SECONDS and fits(direct):
         return Choice(direct, "")
-    iterative = "gmg-reuse" if geometric else "gamg-reuse"
+    iterative = (min(GEOMETRIC, key=lambda k: seconds_per_iteration(k, n_dofs)) if geometric
+                 else "gamg-reuse")
     if fits(reuse) and seconds_per_iteration(reuse, n_dofs) <= seconds_per_iteration(iterative, n_dofs):
         return Choice(reuse, f"linear solver: auto chose {reuse} for {n_dofs} dofs (predicted "
                              f"{seconds_per_iteration(reuse, n_dofs):.3g} s per Newton iteration, "

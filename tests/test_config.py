@@ -587,7 +587,7 @@ def test_huge_mesh_is_refused_at_once(tmp_path: Path, tutorial: dict) -> None:
     finally:
         tracemalloc.stop()
     assert line.startswith("Mesh, Initial GIMP distribution: the run (8e+09 cells, 2.4e+10 dofs, "
-                           "64 GIMPs, linear solver gmg-reuse) needs about 4.49e+05 GB, this "
+                           "64 GIMPs, linear solver cg-gmg) needs about 4.49e+05 GB, this "
                            "machine has "), line
     assert line.endswith(" GB available (MemAvailable in /proc/meminfo)"), line
     assert elapsed < 1.0 and peak < 50e6, (elapsed, peak)

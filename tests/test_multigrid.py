@@ -116,3 +116,52 @@ def test_solver_key_accepts_the_multigrid_kinds(tmp_path):
         path = write_input(tmp_path, lambda d: d["Solver"].update({"linear solver": kind}))
         assert load_config(path)["Solver"]["linear solver"] == kind
     assert json.loads(path.read_text())["Solver"]["linear solver"] == "gmg-reuse"
+
+
+def _laplace_system(n: int, coefficient: np.ndarray):
+    """A 3-component 7-point diffusion matrix on the (n + 1)^3 grid nodes (PETSc AIJ, the
+    structured node order), with a per-node ``coefficient``, and a right-hand side."""
+    import scipy.sparse as sp
+    from petsc4py import PETSc
+
+    m = n + 1
+    D = sp.diags([-np.ones(m - 1), 2 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1])
+    I1 = sp.identity(m)
+    L = sp.kron(I1, sp.kron(I1, D)) + sp.kron(I1, sp.kron(D, I1)) + sp.kron(D, sp.kron(I1, I1))
+    C = sp.diags(np.sqrt(coefficient))
+    K = sp.kron(C @ L @ C + 1e-3 * sp.identity(m**3), sp.identity(3), format="csr")
+    A = PETSc.Mat().createAIJ(size=K.shape, csr=(K.indptr.astype(PETSc.IntType),
+                                                K.indices.astype(PETSc.IntType), K.data))
+    A.assemble()
+    b = A.createVecLeft()
+    b.array[:] = np.random.default_rng(0).normal(size=K.shape[0])
+    return A, b
+
+
+def test_a_set_up_follows_each_matrix_of_the_same_pattern():
+    """cg-gmg on a second matrix of the same pattern but other values (a coefficient jump of
+    10^4 over half the grid) takes the iterations of a fresh solver: PCMG's Galerkin products
+    are those of the matrix solved, not of the first one (they were, before the kept copy)."""
+    from mpi4py import MPI
+
+    from mpmx.fem import LinearSolver
+
+    n = 16
+    hierarchy = GridHierarchy(np.array([n, n, n]), np.arange((n + 1) ** 3), np.array([[0, (n + 1) ** 3]]), 0)
+    z = multigrid._ids(np.array([n, n, n]))[:, 2]
+    uniform, jump = np.ones(z.size), np.where(z > n // 2, 1e4, 1.0)
+    fixed = np.zeros(0, dtype=np.int64)
+
+    def iterations(solver, coefficient):
+        A, b = _laplace_system(n, coefficient)
+        before = solver.stats.krylov_iterations
+        solver.solve(A, b, fixed)
+        return solver.stats.krylov_iterations - before
+
+    def fresh():
+        return LinearSolver(MPI.COMM_SELF, "cg-gmg", 3 * (n + 1) ** 3, hierarchy=hierarchy)
+
+    used = fresh()
+    assert iterations(used, uniform) <= 12
+    again, alone = iterations(used, jump), iterations(fresh(), jump)
+    assert again <= alone + 1, (again, alone)

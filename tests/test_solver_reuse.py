@@ -191,7 +191,7 @@ def test_auto_chooses_from_the_cost_and_the_memory():
     # on the uniform grid the iterative path is geometric multigrid
     for kind, instead in (("mumps", "cg-gmg"), ("mumps-reuse", "gmg-reuse")):
         assert sm.choose(kind, 27_783, "mumps", 1e9, geometric=True).kind == instead
-    assert sm.choose("auto", 2_000_000, "mumps", 20e9, geometric=True).kind == "gmg-reuse"
+    assert sm.choose("auto", 2_000_000, "mumps", 20e9, geometric=True).kind == "cg-gmg"
 
 
 def test_a_direct_solver_that_does_not_fit_falls_back_with_a_note():

@@ -196,7 +196,7 @@ def test_tangent_is_symmetric_decides_cg_or_gmres(tmp_path):
 
 def test_a_run_with_fbar_solves_iteratively_with_gmres(tmp_path, monkeypatch):
     """simulate() hands the decision to the linear solver: with F-bar and "auto" where no
-    factorisation fits in memory (made so here), GAMG with GMRES."""
+    factorisation fits in memory (made so here), geometric multigrid with GMRES."""
     import mpmx
     from mpmx import solver_model
     from mpmx.fem import linear
@@ -212,4 +212,4 @@ def test_a_run_with_fbar_solves_iteratively_with_gmres(tmp_path, monkeypatch):
     monkeypatch.setattr(linear.LinearSolver, "_configure", spy)
     path = write_input(tmp_path, lambda d: d["Solver"].update({"F-bar": "yes", "number of increments": 2}))
     res = mpmx.run(path, quiet=True)
-    assert kinds[0] == "gmres" and res.solver["kind"] == "gamg-reuse"
+    assert kinds[0] == "gmres" and res.solver["kind"] == "cg-gmg"  # ("cg": GMRES if not symmetric)

@@ -148,7 +148,7 @@ class LinearSolver:
         self.reuse = kind in sm.REUSE or kind in ("gamg-reuse", "gmg-reuse")
         self.multigrid = kind in sm.ITERATIVE  # AMG or geometric multigrid
         self.geometric = kind in sm.GEOMETRIC
-        self._levels_key = None  # geometric: the pattern PCMG's levels were made for
+        self._levels_made = False  # geometric: whether PCMG's levels exist
         self._interpolations = None  # geometric: the grid hierarchy's (PETSc), made once
         self.package = kind[:-len("-reuse")] if kind in sm.REUSE else kind
         self._P = None  # the kept preconditioner matrix (reuse), its pattern key
@@ -216,17 +216,17 @@ class LinearSolver:
         return {}
 
     def _prepare_levels(self, A: PETSc.Mat) -> None:
-        """Geometric multigrid: PCMG's levels, interpolations and smoothers for the set-up on
-        ``A``, made at the first set-up and again for a matrix of another pattern (collective).
-        PETSc compares a new matrix's nonzero state with the old one's even when they are
-        different objects, so it would reuse the symbolic Galerkin products of the last pattern
-        (measured on the cube's second increment: 116 CG iterations instead of 39)."""
+        """Geometric multigrid: PCMG's levels, interpolations and smoothers made anew for a
+        set-up on ``A`` (collective). PETSc would otherwise recompute only the numbers of its Galerkin
+        products and smoothers for a new matrix, and leave some of the last one's: a new matrix
+        object of another pattern kept the last pattern's products (measured on the cube's
+        second increment: 116 CG iterations instead of 39), one of the same pattern (or new
+        values in the same object) left stale parts of the hierarchy (a coefficient jump of
+        10^4 then took 20 CG iterations, where a fresh set-up takes 15, and the pressed sphere
+        60 per solve instead of 7). A whole set-up costs little more (tests/test_multigrid.py)."""
         if not self.geometric:
             return
-        key = _pattern_key(A)
-        if key == self._levels_key:
-            return
-        if self._levels_key is not None:
+        if self._levels_made:
             self.ksp.reset()
         if self._interpolations is None:  # the grid's dofs, and the free bodies' past them
             extra = A.getSize()[0] - 3 * self.hierarchy.owner[0].size
@@ -246,7 +246,7 @@ class LinearSolver:
         coarse.getPC().setType("redundant" if self.comm.size > 1 else "lu")
         with self._options(self._solver_options()):
             self.ksp.setFromOptions()
-        self._levels_key = key
+        self._levels_made = True
 
     @contextmanager
     def _options(self, values: dict):
