@@ -30,7 +30,7 @@ from mpmx.errors import StepFailure
 from mpmx.fbar import FBarCells
 from mpmx.gimp import GimpBasis, StencilGroup, stencil_offsets
 from mpmx.grid import StructuredGrid
-from mpmx.kernel_runs import KernelRun, kernel_runs
+from mpmx.kernel_runs import KernelRun, hencky_passes, kernel_runs, plastic_passes
 from mpmx.materials import update as material_kernel
 from mpmx.points import GimpState
 from mpmx.tensor import det_inv3
@@ -401,9 +401,11 @@ class StepSystem:
             with self.timer("material"):
                 self.fbar.start(self, du, tangent)
         if compiled:
-            self._gimps_compiled(du, trial, f_int, data)
+            with self.timer("assembly"):
+                hencky_passes(self, du, trial, f_int, data)
         elif plastic:
-            self._gimps_plastic(du, trial, f_int, data)
+            with self.timer("assembly"):
+                plastic_passes(self, du, trial, f_int, data)
         else:
             for g, dofs in zip(self.basis.groups, self.group_dofs):
                 for lo in range(0, g.size, CHUNK):
@@ -472,67 +474,6 @@ class StepSystem:
     def kernel_runs(self) -> list["KernelRun"]:
         """The compiled kernel's passes of this step (:func:`kernel_runs`)."""
         return kernel_runs(self.basis.groups, self.grid)
-
-    @cached_property
-    def _lame(self) -> tuple[np.ndarray, np.ndarray]:
-        """(N,) Lame constants lambda, mu [Pa] of each GIMP's (Hencky) material, for the step."""
-        lame = np.array([m.lame for m in self.materials])[self.state.material]  # (N, 2)
-        return np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
-
-    def _gimps_compiled(self, du: np.ndarray, trial: TrialState, f_int: np.ndarray,
-                        data: np.ndarray | None) -> None:
-        """:meth:`_gimp_chunk` for all (Hencky) GIMPs, one compiled pass per :class:`KernelRun`."""
-        from mpmx.compiled import hencky_group
-
-        st = self.state
-        lam, mu = self._lame
-        for run in self.kernel_runs:
-            g, guest = run.group, run.guest
-            lin, codes = self._stencil_tables(g.offsets)
-            with self.timer("assembly"):
-                bad = hencky_group(du, self.local_block, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu,
-                                   g.anchor_node, lin, codes,
-                                   self.posmap, self.node_stride, self.codes, data is not None,
-                                   f_int, data if data is not None else np.zeros(0),
-                                   trial.F, trial.J, trial.be, trial.sigma, trial.Q, trial.Q,
-                                   run.order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo)
-            if bad >= 0:
-                e = run.order[bad]
-                gimp = g.gimps[e] if e >= 0 else guest.gimps[-1 - e]
-                raise StepFailure(f"GIMP {int(st.gid[gimp])} inverted (det F <= 0 or a "
-                                  "non-positive eigenvalue of b_e)")
-        trial.deps_p[:] = 0.0
-
-    def _gimps_plastic(self, du: np.ndarray, trial: TrialState, f_int: np.ndarray,
-                       data: np.ndarray | None) -> None:
-        """:meth:`_gimp_chunk` for all GIMPs with :func:`mpmx.plastic_kernel.principal_group`,
-        one compiled pass per :class:`KernelRun`; the F-bar cell sums go to :attr:`fbar`."""
-        from mpmx.plastic_kernel import principal_group
-
-        st, fb = self.state, self.fbar
-        mat = np.ascontiguousarray(st.material, dtype=np.int64)
-        none_i, none_f = np.zeros((0, 0), dtype=np.int64), np.zeros(0)
-        for run in self.kernel_runs:
-            g, guest = run.group, run.guest
-            lin, codes = self._stencil_tables(g.offsets)
-            if fb is not None:
-                bar = (True, fb.scale, fb.J_bar, fb.row, fb.index[fb._group[id(g)]],
-                       fb.index[fb._group[id(guest)]], fb.H, fb.G, fb.v_cell)
-            else:
-                bar = (False, none_f, none_f, np.zeros(0, dtype=np.int64), none_i, none_i, none_f, none_f, none_f)
-            with self.timer("assembly"):
-                bad = principal_group(du, self.local_block, g.gradS, g.gimps, st.be, st.F, st.v, mat,
-                                      self._material_table, g.anchor_node, lin, codes,
-                                      self.posmap, self.node_stride, self.codes, data is not None,
-                                      f_int, data if data is not None else np.zeros(0),
-                                      trial.F, trial.J, trial.be, trial.sigma, trial.deps_p, trial.Q, trial.Q,
-                                      run.order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo,
-                                      *bar)
-            if bad >= 0:
-                e = run.order[bad]
-                gimp = g.gimps[e] if e >= 0 else guest.gimps[-1 - e]
-                raise StepFailure(f"GIMP {int(st.gid[gimp])} inverted (det F <= 0 or a "
-                                  "non-positive eigenvalue of b_e)")
 
     def _gimp_chunk(self, g: StencilGroup, dofs: np.ndarray, sl: slice, du: np.ndarray,
                     trial: TrialState, f_int: np.ndarray, data: np.ndarray | None) -> None:

@@ -1,6 +1,8 @@
-"""The passes of the compiled Hencky kernel over a step's stencil groups (:func:`kernel_runs`):
+"""The passes of the compiled kernels over a step's stencil groups (:func:`kernel_runs`):
 GIMPs whose stencil lies inside a larger group's join its runs as guests, so one scatter
-serves both (:func:`mpmx.compiled.hencky_group`)."""
+serves both (:func:`mpmx.compiled.hencky_group`, :func:`mpmx.plastic_kernel.principal_group`);
+:func:`hencky_passes` and :func:`plastic_passes` run them for a
+:class:`mpmx.assembly.StepSystem`."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -85,3 +87,63 @@ def kernel_runs(groups: list[StencilGroup], grid: StructuredGrid) -> list[Kernel
         if not joined.all():
             runs.append(KernelRun.alone(guest, np.flatnonzero(~joined)))
     return runs
+
+
+def _inverted(system, run: KernelRun, bad: int) -> None:
+    """Raise StepFailure naming the GIMP at position ``bad`` of ``run.order`` (a kernel's
+    return value; -1: none)."""
+    if bad < 0:
+        return
+    from mpmx.errors import StepFailure
+
+    e = run.order[bad]
+    gimp = run.group.gimps[e] if e >= 0 else run.guest.gimps[-1 - e]
+    raise StepFailure(f"GIMP {int(system.state.gid[gimp])} inverted (det F <= 0 or a "
+                      "non-positive eigenvalue of b_e)")
+
+
+def hencky_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.ndarray | None) -> None:
+    """:meth:`mpmx.assembly.StepSystem._gimp_chunk` for every (plain Hencky) GIMP of
+    ``system``: one :func:`mpmx.compiled.hencky_group` pass per :class:`KernelRun`."""
+    from mpmx.compiled import hencky_group
+
+    st = system.state
+    lame = np.array([m.lame for m in system.materials])[st.material]  # (N, 2) [Pa]
+    lam, mu = np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
+    for run in system.kernel_runs:
+        g, guest = run.group, run.guest
+        lin, codes = system._stencil_tables(g.offsets)
+        bad = hencky_group(du, system.local_block, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu,
+                           g.anchor_node, lin, codes,
+                           system.posmap, system.node_stride, system.codes, data is not None,
+                           f_int, data if data is not None else np.zeros(0),
+                           trial.F, trial.J, trial.be, trial.sigma, trial.Q, trial.Q,
+                           run.order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo)
+        _inverted(system, run, bad)
+    trial.deps_p[:] = 0.0
+
+
+def plastic_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.ndarray | None) -> None:
+    """The same with :func:`mpmx.plastic_kernel.principal_group` (von Mises, Drucker-Prager,
+    Hencky; F-bar's cell sums to ``system.fbar``)."""
+    from mpmx.plastic_kernel import principal_group
+
+    st, fb = system.state, system.fbar
+    mat = np.ascontiguousarray(st.material, dtype=np.int64)
+    none_i, none_f = np.zeros((0, 0), dtype=np.int64), np.zeros(0)
+    for run in system.kernel_runs:
+        g, guest = run.group, run.guest
+        lin, codes = system._stencil_tables(g.offsets)
+        if fb is not None:
+            bar = (True, fb.scale, fb.J_bar, fb.row, fb.index[fb._group[id(g)]],
+                   fb.index[fb._group[id(guest)]], fb.H, fb.G, fb.v_cell)
+        else:
+            bar = (False, none_f, none_f, np.zeros(0, dtype=np.int64), none_i, none_i, none_f, none_f, none_f)
+        bad = principal_group(du, system.local_block, g.gradS, g.gimps, st.be, st.F, st.v, mat,
+                              system._material_table, g.anchor_node, lin, codes,
+                              system.posmap, system.node_stride, system.codes, data is not None,
+                              f_int, data if data is not None else np.zeros(0),
+                              trial.F, trial.J, trial.be, trial.sigma, trial.deps_p, trial.Q, trial.Q,
+                              run.order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo,
+                              *bar)
+        _inverted(system, run, bad)

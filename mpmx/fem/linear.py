@@ -14,6 +14,7 @@ from mpmx import solver_model as sm
 from mpmx.errors import SingularMatrixError, StepFailure
 from mpmx.fem.distributed import DistributedSystem, to_scipy  # noqa: F401
 from mpmx.fem.forcing import Forcing, SolverStats  # noqa: F401 (mpmx.fem.linear.Forcing)
+from mpmx.fem.multigrid import set_levels
 from mpmx.fem.singular import free_rigid_modes, free_text
 
 
@@ -208,7 +209,7 @@ class LinearSolver:
         """PETSc options of the KSP/PC, under this solver's prefix (measured, see
         :mod:`mpmx.solver_model`)."""
         if self.geometric:  # measured: see mpmx.fem.multigrid
-            return {"pc_mg_galerkin": "both"}  # the smoothers: _set_levels
+            return {"pc_mg_galerkin": "both"}  # the smoothers: set_levels
         if self.multigrid:
             # the interpolation of the first set-up of an increment serves its later set-ups
             # (only the Galerkin coarse matrices are recomputed)
@@ -217,9 +218,10 @@ class LinearSolver:
 
     def _prepare_levels(self, A: PETSc.Mat) -> None:
         """Geometric multigrid: PCMG's levels, interpolations and smoothers made anew for a
-        set-up on ``A`` (collective). PETSc would otherwise recompute only the numbers of its Galerkin
-        products and smoothers for a new matrix, and leave some of the last one's: a new matrix
-        object of another pattern kept the last pattern's products (measured on the cube's
+        set-up on ``A`` (:func:`mpmx.fem.multigrid.set_levels`; collective). PETSc would
+        otherwise recompute only the numbers of its Galerkin products and smoothers for a new
+        matrix, and leave some of the last one's: a new matrix object of another pattern kept
+        the last pattern's products (measured on the cube's
         second increment: 116 CG iterations instead of 39), one of the same pattern (or new
         values in the same object) left stale parts of the hierarchy (a coefficient jump of
         10^4 then took 20 CG iterations, where a fresh set-up takes 15, and the pressed sphere
@@ -231,19 +233,8 @@ class LinearSolver:
         if self._interpolations is None:  # the grid's dofs, and the free bodies' past them
             extra = A.getSize()[0] - 3 * self.hierarchy.owner[0].size
             self._interpolations = self.hierarchy.petsc_interpolations(self.comm, extra)
-        pc = self.ksp.getPC()
-        pc.setMGLevels(len(self._interpolations) + 1)
-        for k, P in enumerate(self._interpolations):  # PCMG's level L - 1 is the finest
-            pc.setMGInterpolation(len(self._interpolations) - k, P)
-        for level in range(1, len(self._interpolations) + 1):  # one ILU(0) sweep before and after
-            smoother = pc.getMGSmoother(level)
-            smoother.setType("richardson")
-            # block Jacobi in parallel: ILU(0) on each rank's rows (PETSc's default sub-solver)
-            smoother.getPC().setType("ilu" if self.comm.size == 1 else "bjacobi")
-            smoother.setTolerances(max_it=1)
-        coarse = pc.getMGCoarseSolve()
-        coarse.setType("preonly")
-        coarse.getPC().setType("redundant" if self.comm.size > 1 else "lu")
+        set_levels(self.ksp.getPC(), self._interpolations, parallel=self.comm.size > 1,
+                   symmetric=self.symmetric)
         with self._options(self._solver_options()):
             self.ksp.setFromOptions()
         self._levels_made = True

@@ -1,5 +1,5 @@
 """Geometric multigrid on the structured background grid: the trilinear interpolations between
-the grid and its coarsenings by 2, as PETSc matrices for PCMG (``"linear solver": "cg-gmg"`` and
+the grid and its coarsenings by 2, as PETSc matrices, and the V-cycle (:func:`set_levels`) for PCMG (``"linear solver": "cg-gmg"`` and
 ``"gmg-reuse"``, :class:`mpmx.fem.linear.LinearSolver`).
 
 The coarse operators are Galerkin's (P^T A P, made by PETSc), so the hierarchy needs only the
@@ -15,10 +15,12 @@ ownership ranges); a coarse node belongs to the rank that owns the fine node at 
 and each level numbers its nodes rank by rank. Dofs past the grid's (the free rigid bodies'
 6 each, owned by the last rank) are carried to every level unchanged.
 
-Measured (2-core VM, CG to 1e-8, SOR smoothing): the 32^3 cube's first Newton matrix (107,811
-dofs, 8.2 M entries) 6 iterations, 0.25 s set-up + 0.5 s, where CG + GAMG takes 51 iterations,
-1.0 + 4.4 s; the pressed sphere's (27,783 dofs, 7.0 M entries, penalty 50) 12 iterations,
-0.9 + 1.0 s (GAMG 52, 0.8 + 5.0 s). See bench/newton_cost.py.
+Measured (2-core VM, CG to 1e-12, one ILU(0) sweep each way): the 32^3 cube's Newton matrices
+(107,811 dofs, 8.2-13.5 M entries) 7 iterations, 0.5-0.9 s set-up + 0.6-1.0 s, where CG + GAMG
+takes 51-65 iterations, 1.0 + 4.4 s; the pressed sphere's (27,783 dofs, 7.0 M entries) 7
+iterations at a penalty factor of 50 and 1000, 2 at 10^4, 0.6 + 0.6 s (GAMG 52, 0.8 + 5.0 s).
+One SOR sweep instead took 16-62 iterations, Chebyshev with Jacobi 13-200 (docs/method.md).
+See bench/newton_cost.py and bench/penalty_krylov.py.
 """
 from __future__ import annotations
 
@@ -146,3 +148,24 @@ def hierarchy_of(bg) -> GridHierarchy:
     collective (the block ranges are gathered)."""
     ranges = np.array(bg.comm.allgather(tuple(bg.block_range)), dtype=np.int64)
     return GridHierarchy(bg.grid.n, bg.node_block, ranges, bg.comm.rank)
+
+
+def set_levels(pc, interpolations: list, parallel: bool, symmetric: bool = False) -> None:
+    """Make ``pc`` (petsc4py PCMG) the V-cycle of :mod:`mpmx.fem.multigrid`: its levels from
+    the ``interpolations`` (finest first), one ILU(0) sweep before and after each coarse
+    correction (incomplete Cholesky, ICC(0), for a ``symmetric`` matrix: the same iterations
+    for 12 % less time; block Jacobi with ILU(0) on each rank's rows when ``parallel``) and LU on
+    the coarsest level (redundant on every rank when ``parallel``). The Galerkin coarse
+    matrices are asked for by the caller's options (``pc_mg_galerkin both``)."""
+    pc.setMGLevels(len(interpolations) + 1)
+    for k, P in enumerate(interpolations):  # PCMG's level L - 1 is the finest
+        pc.setMGInterpolation(len(interpolations) - k, P)
+    for level in range(1, len(interpolations) + 1):
+        smoother = pc.getMGSmoother(level)
+        smoother.setType("richardson")
+        # bjacobi's sub-solver is ILU(0) by default (its options are read at its set-up)
+        smoother.getPC().setType("bjacobi" if parallel else "icc" if symmetric else "ilu")
+        smoother.setTolerances(max_it=1)
+    coarse = pc.getMGCoarseSolve()
+    coarse.setType("preonly")
+    coarse.getPC().setType("redundant" if parallel else "lu")
