@@ -165,3 +165,30 @@ def test_a_set_up_follows_each_matrix_of_the_same_pattern():
     assert iterations(used, uniform) <= 12
     again, alone = iterations(used, jump), iterations(fresh(), jump)
     assert again <= alone + 1, (again, alone)
+
+
+def test_an_indefinite_matrix_turns_cg_into_gmres():
+    """A symmetric Newton matrix need not be positive definite (the pressed icosphere's 19th
+    was not): CG stops at it; the solve is redone with GMRES and the same multigrid, which
+    solves it, and GMRES stays, with a note (auto used to give up multigrid for MUMPS)."""
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from mpmx.fem import LinearSolver
+
+    n = 16  # three levels (8^3 cells would be one: the coarsest LU alone)
+    nodes = (n + 1) ** 3
+    hierarchy = GridHierarchy(np.array([n, n, n]), np.arange(nodes), np.array([[0, nodes]]), 0)
+    A, b = _laplace_system(n, np.ones(nodes))
+    shift = A.createVecLeft()
+    shift.array[:] = np.where(np.arange(3 * nodes) < 30, -50.0, 0.0)  # 30 negative eigenvalues
+    A.setDiagonal(shift, addv=PETSc.InsertMode.ADD_VALUES)
+    A0 = A.duplicate(copy=True)
+    solver = LinearSolver(MPI.COMM_SELF, "cg-gmg", 3 * nodes, hierarchy=hierarchy)
+    x = solver.solve(A, b.copy(), np.zeros(0, dtype=np.int64))
+    assert not solver.symmetric and solver.ksp.getType() == "gmres"
+    assert any("indefinite" in note for note in solver.notes)
+    r = b.duplicate()
+    A0.mult(x, r)
+    r.axpy(-1.0, b)
+    assert r.norm() <= 1e-8 * b.norm()

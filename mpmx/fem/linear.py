@@ -18,6 +18,11 @@ from mpmx.fem.multigrid import set_levels
 from mpmx.fem.singular import free_rigid_modes, free_text
 
 
+#: KSP reasons of a CG that met a matrix or preconditioner that is not positive definite
+INDEFINITE = (PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_MAT,
+              PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_PC)
+
+
 class LinearSolver:
     """PETSc KSP for K du = -r with Dirichlet dofs eliminated by zeroing rows and columns.
 
@@ -325,11 +330,26 @@ class LinearSolver:
         if self.multigrid:
             self._attach_modes(A, fixed)
         reason = self._solve(A, rhs, x)
+        if reason in INDEFINITE and self.multigrid and self.symmetric:
+            self._switch_to_gmres()
+            x.set(0.0)
+            return self._dispatch(A, rhs, x, fixed, rtol, true_residual)
         if reason < 0 and self.fallback is not None:  # auto: redo with the direct solver
             self._switch_to_fallback()
             x.set(0.0)
             return self._dispatch(A, rhs, x, fixed, rtol, true_residual)
         self._check(A, fixed, reason, x.norm(PETSc.NormType.NORM_INFINITY))  # collective
+
+    def _switch_to_gmres(self) -> None:
+        """CG met an indefinite Newton matrix (a symmetric tangent need not be positive: the
+        pressed icosphere's 19th, in its 4th increment): GMRES, with the same multigrid
+        (ILU(0) smoothing), from now on, the solve redone; a note for the log."""
+        stats = self.stats
+        self.release()
+        self.symmetric = False
+        self._configure(self.kind)
+        self.stats = stats
+        self.notes.append("linear solver: CG met an indefinite Newton matrix; GMRES from now on")
 
     def _switch_to_fallback(self) -> None:
         kind, self.fallback = self.fallback, None
@@ -368,6 +388,10 @@ class LinearSolver:
             self._factored_now = True
             x.set(0.0)
             reason, step = self._krylov(ksp, A, rhs, x, rtol, True)
+        if reason in INDEFINITE and self.multigrid and self.symmetric:
+            self._switch_to_gmres()
+            x.set(0.0)
+            return self._dispatch(A, rhs, x, fixed, rtol, true_residual)
         if reason < 0 and self.fallback is not None:  # auto's iterative path: the direct solver
             self._switch_to_fallback()
             x.set(0.0)
