@@ -140,10 +140,8 @@ def _laplace_system(n: int, coefficient: np.ndarray):
 
 def test_a_set_up_follows_each_matrix_of_the_same_pattern():
     """cg-gmg on a second matrix of the same pattern but other values (a coefficient jump of
-    10^4 over half the grid): PCMG's Galerkin products are those of the matrix solved, not of
-    the first one (a new matrix object left them so: 91 iterations). Its numbers are
-    recomputed in the kept matrix: 20 iterations where a fresh solver takes 15 (consecutive
-    Newton matrices of the cube: the same 7)."""
+    10^4 over half the grid) takes the iterations of a fresh solver: PCMG's Galerkin products
+    are those of the matrix solved, not of the first one (they were, before the kept copy)."""
     from mpi4py import MPI
 
     from mpmx.fem import LinearSolver
@@ -166,7 +164,7 @@ def test_a_set_up_follows_each_matrix_of_the_same_pattern():
     used = fresh()
     assert iterations(used, uniform) <= 12
     again, alone = iterations(used, jump), iterations(fresh(), jump)
-    assert again <= alone + 6, (again, alone)
+    assert again <= alone + 1, (again, alone)
 
 
 def test_an_indefinite_matrix_turns_cg_into_gmres():

@@ -223,14 +223,14 @@ class LinearSolver:
 
     def _prepare_levels(self, A: PETSc.Mat) -> None:
         """Geometric multigrid: PCMG's levels, interpolations and smoothers made anew for a
-        set-up on ``A``, a matrix of a new pattern (:func:`mpmx.fem.multigrid.set_levels`;
-        collective). A later matrix of the same pattern has its values copied into ``A`` (the
-        kept matrix, :meth:`_kept_operator`) and PCMG recomputes only the numbers (half the
-        set-up time: 0.37 s against 0.81 s on the cube's second increment, the same 7 CG
-        iterations). PETSc compares a new matrix object's nonzero state with the old one's, so
-        a new object would have it reuse the old object's products: the last pattern's (the
-        cube's second increment took 116 CG iterations instead of 39) or the first matrix's
-        numbers (the pressed sphere 60 per solve instead of 7)."""
+        set-up on ``A`` (:func:`mpmx.fem.multigrid.set_levels`; collective). PETSc would
+        otherwise recompute only the numbers of its Galerkin products and smoothers for a new
+        matrix, and leave some of the last one's: a new matrix object of another pattern kept
+        the last pattern's products (measured on the cube's
+        second increment: 116 CG iterations instead of 39), one of the same pattern (or new
+        values in the same object) left stale parts of the hierarchy (a coefficient jump of
+        10^4 then took 20 CG iterations, where a fresh set-up takes 15, and the pressed sphere
+        60 per solve instead of 7). A whole set-up costs little more (tests/test_multigrid.py)."""
         if not self.geometric:
             return
         if self._levels_made:
@@ -270,25 +270,10 @@ class LinearSolver:
             values.update({"mat_mumps_icntl_35": 1, "mat_mumps_cntl_7": self.BLR_TOLERANCE})
         return self._options(values)
 
-    def _kept_operator(self, A: PETSc.Mat) -> PETSc.Mat:
-        """Geometric multigrid, a set-up per matrix: ``A``'s values in the kept matrix of its
-        pattern (a new one, with new levels, for a new pattern; see :meth:`_prepare_levels`);
-        the preconditioner is set up on it (collective)."""
-        key = _pattern_key(A)
-        if self._P is not None and key == self._P_key:
-            A.copy(self._P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-            return self._P
-        if self._P is not None:
-            self._P.destroy()
-        self._P = A.duplicate(copy=True)
-        self._P_key = key
-        self._prepare_levels(self._P)
-        return self._P
-
     def _solve(self, A: PETSc.Mat, rhs: PETSc.Vec, x: PETSc.Vec) -> int:
-        P = self._kept_operator(A) if self.geometric else A
+        self._prepare_levels(A)
         with self._factor_options():
-            self.ksp.setOperators(A, P)
+            self.ksp.setOperators(A)
             t0 = time.perf_counter()
             self.ksp.setUp()
             self.stats.factor_time += time.perf_counter() - t0
@@ -473,8 +458,7 @@ class LinearSolver:
             self._P_nnz = _nonzeros(A)
         if self.multigrid:
             self._attach_modes(self._P, fixed)
-        if not same:
-            self._prepare_levels(self._P)
+        self._prepare_levels(self._P)
         with self._factor_options():
             # built on the kept copy alone: the smoothers of GAMG's finest level keep no A
             self.ksp.setOperators(self._P, self._P)
