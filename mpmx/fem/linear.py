@@ -230,7 +230,10 @@ class LinearSolver:
         second increment: 116 CG iterations instead of 39), one of the same pattern (or new
         values in the same object) left stale parts of the hierarchy (a coefficient jump of
         10^4 then took 20 CG iterations, where a fresh set-up takes 15, and the pressed sphere
-        60 per solve instead of 7). A whole set-up costs little more (tests/test_multigrid.py)."""
+        60 per solve instead of 7). Copying a later matrix's values into a kept one and
+        recomputing only the numbers halves the cube's set-up (0.37 s against 0.81 s) but gave
+        the icosphere 516 CG iterations instead of 457 for no less time (70.0 s of solves
+        against 67.5 s) and 0.3 GB more memory: a whole set-up each time."""
         if not self.geometric:
             return
         if self._levels_made:
