@@ -192,3 +192,29 @@ def test_an_indefinite_matrix_turns_cg_into_gmres():
     A0.mult(x, r)
     r.axpy(-1.0, b)
     assert r.norm() <= 1e-8 * b.norm()
+
+
+def test_a_free_body_keeps_its_dofs_on_every_level(tmp_path):
+    """A plate free to settle under its weight (its dofs past the grid's, the last rank's, in
+    every level's numbering): cg-gmg gives MUMPS's settlement, in a few CG iterations per
+    solve (16 x 16 x 12 cells: two levels). (That the body's dofs are carried, not dropped, is
+    checked by test_ranks_split_the_serial_interpolation; dropping them costs no iterations
+    here.)"""
+    import mpmx
+
+    from test_free_body import resting_block
+
+    out = {}
+    for kind in ("mumps", "cg-gmg"):
+        (tmp_path / kind).mkdir()
+        path = resting_block(tmp_path / kind, 6400.0, solver={"linear solver": kind}, increments=2)
+        data = json.loads(path.read_text())
+        data["Mesh"]["dx refined"] = 0.05
+        data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+        path.write_text(json.dumps(data))
+        out[kind] = mpmx.run(path, quiet=True)
+    ref, res = out["mumps"], out["cg-gmg"]
+    assert res.final_height == pytest.approx(ref.final_height, rel=1e-12)
+    assert res.increments[-1].translation[0][2] == pytest.approx(ref.increments[-1].translation[0][2], rel=1e-10)
+    assert res.solver["kind"] == "cg-gmg"
+    assert res.solver["krylov_iterations"] <= 8 * res.solver["solves"], res.solver
