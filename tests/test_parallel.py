@@ -153,7 +153,7 @@ def test_geometric_multigrid_on_2_ranks_gives_the_serial_answer(tmp_path):
         assert abs(a - b) <= 1e-8 * abs(b), (res[2]["summary"], res[1]["summary"])
     assert res[2]["count"] == res[1]["count"] and res[2]["gids"] == res[1]["gids"]
     # the same Newton history to the converged errors (5e-9): those are the CG tolerance's
-    # (1e-12), which the ranks' block-Jacobi ILU(0) reaches by another path, and the next
+    # (1e-12), which the ranks' additive Schwarz ILU(0) reaches by another path, and the next
     # increment starts from them
     for e, f in zip(res[2]["errors"], res[1]["errors"], strict=True):
         assert len(e) == len(f)
@@ -161,8 +161,10 @@ def test_geometric_multigrid_on_2_ranks_gives_the_serial_answer(tmp_path):
     serial, two = res[1]["solver"], res[2]["solver"]
     assert serial["kind"] == two["kind"] == "cg-gmg" and serial["solves"] == two["solves"]
     assert serial["krylov_iterations"] <= 10 * serial["solves"], serial
-    # the ranks' ILU(0) blocks smooth less than one ILU(0): measured 48 against 27 iterations
-    assert two["krylov_iterations"] <= 2 * serial["krylov_iterations"], (two, serial)
+    # additive Schwarz (overlap 1) smooths about as well as one ILU(0); block Jacobi without
+    # the overlap took 48 iterations here where the serial run takes 27 (the 32^3 cube: 208
+    # against 28)
+    assert two["krylov_iterations"] <= 1.25 * serial["krylov_iterations"], (two, serial)
 
 
 def test_restart_on_two_ranks_is_bit_for_bit(tmp_path):
