@@ -18,9 +18,11 @@ from mpmx.fem.multigrid import set_levels
 from mpmx.fem.singular import free_rigid_modes, free_text
 
 
-#: KSP reasons of a CG that met a matrix or preconditioner that is not positive definite
+#: KSP reasons of a CG that met a matrix or preconditioner that is not positive definite (and
+#: of an incomplete Cholesky smoother that failed on one)
 INDEFINITE = (PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_MAT,
-              PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_PC)
+              PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_PC,
+              PETSc.KSP.ConvergedReason.DIVERGED_PCSETUP_FAILED)
 
 
 class LinearSolver:
