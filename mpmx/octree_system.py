@@ -365,9 +365,10 @@ class OctreeStepSystem:
         from mpmx import compiled
         from mpmx.plastic_kernel import material_table
 
+        supported = material_table(self.materials) is not None
         if self._use_compiled is not None:
-            return bool(self._use_compiled) and compiled.AVAILABLE
-        return compiled.enabled() and material_table(self.materials) is not None
+            return bool(self._use_compiled) and compiled.AVAILABLE and supported
+        return compiled.enabled() and supported
 
     def evaluate(self, du: np.ndarray, tangent: bool = True):
         """At ``du`` (free dofs): residual, internal and external forces, the PETSc tangent (or

@@ -87,7 +87,7 @@ def principal_return(prop, eps, tau, eps_e, D):
         return 0.0
     H = 3.0 * G + alpha * beta * K
     dg = f / H
-    if 3.0 * G * dg >= q:  # the apex
+    if alpha > 0 and 3.0 * G * dg >= q:  # the apex (alpha = 0: a cylinder, none)
         p_apex = k / alpha if alpha > 0 else 0.0
         for a in range(3):
             tau[a] = p_apex

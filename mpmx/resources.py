@@ -115,7 +115,9 @@ def estimate(config: dict[str, Any], available: float | None = None) -> MemoryEs
     base = state + assembly + matrix + mass
     if (available is not None and solver not in solver_model.ITERATIVE
             and MARGIN * (base + solver_model.solver_bytes(solver, n_dofs)) > available):
-        solver = solver_model.iterative_for(kind, geometric)  # the solver does the same (LinearSolver)
+        # the solver does the same (LinearSolver, solver_model.choose)
+        solver = (solver_model.cheapest_iterative(n_dofs, geometric) if kind == "auto"
+                  else solver_model.iterative_for(kind, geometric))
     return MemoryEstimate(
         cells=cells, n_dofs=n_dofs, n_gimps=n_gimps, state_bytes=state, assembly_bytes=assembly,
         matrix_bytes=matrix, solver_bytes=solver_model.solver_bytes(solver, n_dofs), solver=solver,

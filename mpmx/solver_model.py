@@ -186,8 +186,7 @@ def choose(kind: str, n_dofs: int, direct: str, available: float | None,
     geometric multigrid exists (the uniform background; not the octree). ``auto``: factorise
     every matrix when that is cheap (:data:`EXACT_MAX_FACTOR_SECONDS`), else the cheaper per
     Newton iteration (:func:`seconds_per_iteration`) of ``<direct>-reuse``, if it fits, and the
-    iterative path: the cheaper of ``cg-gmg`` and ``gmg-reuse`` on the uniform grid,
-    ``gamg-reuse`` on the octree. A direct solver whose factor does not
+    iterative path (:func:`cheapest_iterative`). A direct solver whose factor does not
     fit (:data:`DIRECT_MEMORY_SHARE` of ``available``) is never used: the iterative path takes
     its place, with a note; so does AMG for geometric multigrid without a grid hierarchy."""
     def fits(k: str) -> bool:
@@ -210,8 +209,7 @@ def choose(kind: str, n_dofs: int, direct: str, available: float | None,
     reuse = f"{direct}-reuse"
     if factor_seconds(n_dofs) <= EXACT_MAX_FACTOR_SECONDS and fits(direct):
         return Choice(direct, "")
-    iterative = (min(GEOMETRIC, key=lambda k: seconds_per_iteration(k, n_dofs)) if geometric
-                 else "gamg-reuse")
+    iterative = cheapest_iterative(n_dofs, geometric)
     if fits(reuse) and seconds_per_iteration(reuse, n_dofs) <= seconds_per_iteration(iterative, n_dofs):
         return Choice(reuse, f"linear solver: auto chose {reuse} for {n_dofs} dofs (predicted "
                              f"{seconds_per_iteration(reuse, n_dofs):.3g} s per Newton iteration, "
@@ -225,6 +223,15 @@ def choose(kind: str, n_dofs: int, direct: str, available: float | None,
 
 def _gb(x: float | None) -> str:
     return "?" if x is None else f"{x / 1e9:.3g}"
+
+
+def cheapest_iterative(n_dofs: int, geometric: bool) -> str:
+    """``auto``'s iterative path: the cheaper per Newton iteration of ``cg-gmg`` and
+    ``gmg-reuse`` on the uniform grid (with today's model ``cg-gmg`` at every size: both costs
+    grow linearly with the dofs), ``gamg-reuse`` on the octree."""
+    if not geometric:
+        return "gamg-reuse"
+    return min(GEOMETRIC, key=lambda k: seconds_per_iteration(k, n_dofs))
 
 
 def iterative_for(kind: str, geometric: bool = False) -> str:

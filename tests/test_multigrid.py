@@ -176,7 +176,7 @@ def test_an_indefinite_matrix_turns_cg_into_gmres():
 
     from mpmx.fem import LinearSolver
 
-    n = 16  # three levels (8^3 cells would be one: the coarsest LU alone)
+    n = 16  # two levels (8^3 cells would be one: the coarsest LU alone)
     nodes = (n + 1) ** 3
     hierarchy = GridHierarchy(np.array([n, n, n]), np.arange(nodes), np.array([[0, nodes]]), 0)
     A, b = _laplace_system(n, np.ones(nodes))

@@ -28,6 +28,8 @@ def _kernel_return(model, eps):
     (VonMises(E=1e6, nu=0.3, yield_stress=2e3), von_mises.return_map),
     (DruckerPrager(E=1e6, nu=0.3, phi=30.0, psi=10.0, c=1e3), drucker_prager.return_map),
     (DruckerPrager(E=1e6, nu=0.3, phi=35.0, psi=35.0, c=0.0), drucker_prager.return_map),
+    (DruckerPrager(E=1e6, nu=0.3, phi=0.0, psi=0.0, c=1e3), drucker_prager.return_map),  # a cylinder
+    (DruckerPrager(E=1e6, nu=0.3, phi=0.0, psi=0.0, c=0.0), drucker_prager.return_map),  # no strength
 ])
 def test_return_map_matches_numpy(model, numpy_map):
     """Elastic, plastic and (Drucker-Prager) apex points: the same stresses, elastic strains,
@@ -41,9 +43,13 @@ def test_return_map_matches_numpy(model, numpy_map):
     for name, a, b in zip(("tau", "eps_e", "D", "dgamma"), got, ref):
         assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max()), name
     plastic = ref[3] > 0
-    assert 0.1 < plastic.mean() < 0.95  # both branches are checked
-    if isinstance(model, DruckerPrager):
+    strength = not (isinstance(model, DruckerPrager) and model.phi == 0 and model.c == 0)
+    assert 0.1 < plastic.mean() < 0.95 or not strength  # both branches are checked
+    if isinstance(model, DruckerPrager) and model.phi > 0:
         assert np.any(np.all(ref[2] == 0.0, axis=(1, 2)))  # apex points among them
+    if isinstance(model, DruckerPrager) and model.phi == 0:  # no apex: the pressure is kept
+        p_trial = (eps @ (model.lame[0] * np.ones((3, 3)) + 2 * model.lame[1] * np.eye(3))).mean(axis=1)
+        assert np.allclose(got[0].mean(axis=1), p_trial, rtol=1e-12, atol=1e-9)
 
 
 def _mixed(kind: str, sigma: np.ndarray, J: np.ndarray):

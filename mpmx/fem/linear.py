@@ -152,7 +152,12 @@ class LinearSolver:
         return self.reuse
 
     def _configure(self, kind: str) -> None:
+        for P in getattr(self, "_interpolations", None) or []:
+            P.destroy()
         self.kind = kind
+        if kind in sm.GEOMETRIC and self.comm.size > 1:
+            # the parallel smoother (restricted additive Schwarz) is not symmetric: GMRES
+            self.symmetric = False
         self.reuse = kind in sm.REUSE or kind in ("gamg-reuse", "gmg-reuse")
         self.multigrid = kind in sm.ITERATIVE  # AMG or geometric multigrid
         self.geometric = kind in sm.GEOMETRIC

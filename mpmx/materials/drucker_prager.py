@@ -84,7 +84,8 @@ def return_map(model: DruckerPrager, eps_trial: np.ndarray):
     dgamma = np.zeros(n)
     H = 3.0 * G + alpha * beta * K
     dg = np.where(plastic, f / H, 0.0)
-    apex = plastic & (3.0 * G * dg >= q_tr)
+    # a cone (alpha > 0) has an apex; alpha = 0 (phi = 0) is a cylinder (q returns to k): none
+    apex = plastic & (3.0 * G * dg >= q_tr) & (alpha > 0)
     cone = plastic & ~apex
     one = np.ones(3)
     if np.any(cone):
