@@ -454,6 +454,18 @@ class StepSystem:
                 and all(type(m) is Hencky for m in self.materials))
 
     @cached_property
+    def lame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) Lame constants lambda, mu [Pa] of each GIMP's material, for the step (the
+        compiled Hencky kernel's)."""
+        lame = np.array([m.lame for m in self.materials])[self.state.material]  # (N, 2)
+        return np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
+
+    @cached_property
+    def material_rows(self) -> np.ndarray:
+        """(N,) int64 each GIMP's row of :attr:`_material_table`, for the step."""
+        return np.ascontiguousarray(self.state.material, dtype=np.int64)
+
+    @cached_property
     def _material_table(self) -> np.ndarray | None:
         """The materials as rows of :func:`mpmx.plastic_kernel.material_table` (None if the
         plastic kernel does not support one of them)."""

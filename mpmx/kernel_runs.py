@@ -108,8 +108,7 @@ def hencky_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.nda
     from mpmx.compiled import hencky_group
 
     st = system.state
-    lame = np.array([m.lame for m in system.materials])[st.material]  # (N, 2) [Pa]
-    lam, mu = np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
+    lam, mu = system.lame
     for run in system.kernel_runs:
         g, guest = run.group, run.guest
         lin, codes = system._stencil_tables(g.offsets)
@@ -129,7 +128,7 @@ def plastic_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.nd
     from mpmx.plastic_kernel import principal_group
 
     st, fb = system.state, system.fbar
-    mat = np.ascontiguousarray(st.material, dtype=np.int64)
+    mat = system.material_rows
     none_i, none_f = np.zeros((0, 0), dtype=np.int64), np.zeros(0)
     for run in system.kernel_runs:
         g, guest = run.group, run.guest
