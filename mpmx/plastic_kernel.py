@@ -141,7 +141,7 @@ def principal_group(du, local_block, gradS, idx, be_n, F_n, v_n, mat, props, anc
     buf = np.zeros((s, 3, 3, s))  # summed element matrix [u, i, k, t]
     T = np.zeros((3, 3, 3, s))  # [i, j, k, t] = sum_l a_ijkl gx_tl
     dof = np.empty(s, dtype=np.int64)
-    dF = np.empty((3, 3)); dFs = np.empty((3, 3))
+    dF = np.empty((3, 3)); dFs = np.empty((3, 3)); Fs = np.empty((3, 3))
     be = np.empty((3, 3)); tmp = np.empty((3, 3)); w = np.empty(3); Q = np.empty((3, 3))
     inv = np.empty((3, 3)); gx = np.empty((s, 3)); a = np.empty((3, 3, 3, 3))
     eps = np.empty(3); tau_p = np.empty(3); eps_e = np.empty(3); lam_e = np.empty(3); Dalg = np.empty((3, 3))
@@ -196,7 +196,19 @@ def principal_group(du, local_block, gradS, idx, be_n, F_n, v_n, mat, props, anc
         for i in range(3):
             for j in range(3):
                 dFs[i, j] = sc * dF[i, j]
-        Js = sc * sc * sc * J  # det(dF_bar F_n); sc > 0 (FBarCells.start checked every J)
+        if fbar:  # det(dF_bar F_n) as the numpy path forms it (sc^3 J differs in round-off, which
+            # turns one of the strip footing's cycling increments into a cut)
+            for i in range(3):
+                for j in range(3):
+                    acc = 0.0
+                    for k in range(3):
+                        acc += dFs[i, k] * F_n[q, k, j]
+                    Fs[i, j] = acc
+            Js = _det(Fs)
+            if Js <= 0.0:
+                return e
+        else:
+            Js = J
         # b_e,trial = dFs b_e,n dFs^T (symmetrised), its principal frame, the return map
         for i in range(3):
             for j in range(3):
