@@ -5,6 +5,8 @@ serves both (:func:`mpmx.compiled.hencky_group`, :func:`mpmx.plastic_kernel.prin
 :class:`mpmx.assembly.StepSystem`."""
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,14 +91,107 @@ def kernel_runs(groups: list[StencilGroup], grid: StructuredGrid) -> list[Kernel
     return runs
 
 
-def _inverted(system, run: KernelRun, bad: int) -> None:
-    """Raise StepFailure naming the GIMP at position ``bad`` of ``run.order`` (a kernel's
-    return value; -1: none)."""
+def kernel_threads(ranks: int = 1) -> int:
+    """Threads for the compiled passes: ``MPMX_THREADS`` if set, else the cores this process
+    may run on shared among the ``ranks`` of the run (mpirun on one machine), at least 1."""
+    value = os.environ.get("MPMX_THREADS", "").strip()
+    if value:
+        return max(int(value), 1)
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cores = os.cpu_count() or 1
+    return max(cores // max(ranks, 1), 1)
+
+
+def thread_split(runs: list[KernelRun], grid: StructuredGrid, threads: int) -> list[list[list[tuple[int, np.ndarray]]]]:
+    """The entries of the passes' ``order`` arrays shared among ``threads`` so that no two
+    entries done at the same time touch the same matrix rows, force rows or F-bar cells.
+
+    The entries are cut into ``threads`` slabs of about equal count along the axis over
+    which their stencils' anchors spread most. An entry whose stencil lies inside its slab
+    (its node range [a, a + w], w the widest stencil in cells) goes to the first phase, where
+    the slabs run side by side; the entries whose stencils reach into the next slab go to the
+    second phase, side by side too when the slabs are thicker than 2 w (else in one thread).
+    Returns phases -> threads -> [(run index, positions in its order)], or a single thread
+    with everything when the entries cannot be cut (one layer, or ``threads`` 1)."""
+    everything = [[[(r, np.arange(run.order.size)) for r, run in enumerate(runs)]]]
+    if threads <= 1 or not runs:
+        return everything
+    layers = []
+    for run in runs:  # the anchor node of each entry's run (ijk)
+        e = run.order
+        node = np.where(e >= 0, run.group.anchor_node[np.maximum(e, 0)],
+                        run.guest_anchor[np.maximum(-1 - e, 0)] if run.guest_anchor.size else 0)
+        layers.append(grid.node_ijk(node))
+    every = np.concatenate(layers)
+    if every.shape[0] < 16 * threads:
+        return everything
+    axis = int(np.argmax(every.max(axis=0) - every.min(axis=0)))
+    width = max(int(run.group.shape[axis]) for run in runs)
+    c_all = np.sort(every[:, axis])
+    bounds = np.unique(c_all[(np.arange(1, threads) * c_all.size) // threads])
+    bounds = bounds[(bounds > c_all[0])]
+    if bounds.size == 0:
+        return everything
+    edges = np.concatenate([[-np.inf], bounds, [np.inf]])
+    parallel_bands = bool(np.all(np.diff(bounds) >= 2 * width)) if bounds.size > 1 else True
+    first = [[] for _ in range(edges.size - 1)]
+    second = [[] for _ in range(edges.size - 1)]
+    for r, ijk in enumerate(layers):
+        c = ijk[:, axis]
+        slab = np.searchsorted(bounds, c, side="right")  # b_t <= c < b_(t+1)
+        inside = c + width < edges[slab + 1]
+        for t in range(edges.size - 1):
+            mine = slab == t
+            a, b = np.flatnonzero(mine & inside), np.flatnonzero(mine & ~inside)
+            if a.size:
+                first[t].append((r, a))
+            if b.size:
+                second[t].append((r, b))
+    if not parallel_bands:
+        second = [[task for band in second for task in band]]
+    return [[tasks for tasks in phase if tasks] for phase in (first, second)]
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None or _POOL._max_workers < threads:
+        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="mpmx-kernel")
+    return _POOL
+
+
+def run_split(split, call) -> None:
+    """Run ``call(run index, positions)`` (the positions of that run's order entries; it
+    returns the position among them of an inverted GIMP, or -1) over the tasks of ``split``
+    (:func:`thread_split`), phase after phase, the threads of a phase side by side (the
+    kernels release the GIL). Raises the first error of a phase once all its threads end."""
+    def do(tasks):
+        for r, positions in tasks:
+            call(r, positions)
+
+    for phase in split:
+        if len(phase) == 1:
+            do(phase[0])
+            continue
+        futures = [_pool(len(phase)).submit(do, tasks) for tasks in phase]
+        errors = [f.exception() for f in futures]
+        for error in errors:
+            if error is not None:
+                raise error
+
+
+def _inverted(system, run: KernelRun, order: np.ndarray, bad: int) -> None:
+    """Raise StepFailure naming the GIMP at position ``bad`` of ``order`` (a part of
+    ``run.order``; a kernel's return value; -1: none)."""
     if bad < 0:
         return
     from mpmx.errors import StepFailure
 
-    e = run.order[bad]
+    e = order[bad]
     gimp = run.group.gimps[e] if e >= 0 else run.guest.gimps[-1 - e]
     raise StepFailure(f"GIMP {int(system.state.gid[gimp])} inverted (det F <= 0 or a "
                       "non-positive eigenvalue of b_e)")
@@ -104,21 +199,28 @@ def _inverted(system, run: KernelRun, bad: int) -> None:
 
 def hencky_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.ndarray | None) -> None:
     """:meth:`mpmx.assembly.StepSystem._gimp_chunk` for every (plain Hencky) GIMP of
-    ``system``: one :func:`mpmx.compiled.hencky_group` pass per :class:`KernelRun`."""
+    ``system``: :func:`mpmx.compiled.hencky_group` over each :class:`KernelRun`, shared among
+    the threads of ``system.kernel_plan()`` (:func:`thread_split`)."""
     from mpmx.compiled import hencky_group
 
     st = system.state
     lam, mu = system.lame
-    for run in system.kernel_runs:
+    runs, tables, split = system.kernel_plan()
+    tangent, values = data is not None, data if data is not None else np.zeros(0)
+
+    def call(r, positions):
+        run = runs[r]
         g, guest = run.group, run.guest
-        lin, codes = system._stencil_tables(g.offsets)
+        lin, codes = tables[r]
+        order = run.order[positions]
         bad = hencky_group(du, system.local_block, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu,
                            g.anchor_node, lin, codes,
-                           system.posmap, system.node_stride, system.codes, data is not None,
-                           f_int, data if data is not None else np.zeros(0),
-                           trial.F, trial.J, trial.be, trial.sigma, trial.Q, trial.Q,
-                           run.order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo)
-        _inverted(system, run, bad)
+                           system.posmap, system.node_stride, system.codes, tangent,
+                           f_int, values, trial.F, trial.J, trial.be, trial.sigma, trial.Q, trial.Q,
+                           order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo)
+        _inverted(system, run, order, bad)
+
+    run_split(split, call)
     trial.deps_p[:] = 0.0
 
 
@@ -129,20 +231,26 @@ def plastic_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.nd
 
     st, fb = system.state, system.fbar
     mat = system.material_rows
+    runs, tables, split = system.kernel_plan()
+    tangent, values = data is not None, data if data is not None else np.zeros(0)
     none_i, none_f = np.zeros((0, 0), dtype=np.int64), np.zeros(0)
-    for run in system.kernel_runs:
+
+    def call(r, positions):
+        run = runs[r]
         g, guest = run.group, run.guest
-        lin, codes = system._stencil_tables(g.offsets)
+        lin, codes = tables[r]
         if fb is not None:
             bar = (True, fb.scale, fb.J_bar, fb.row, fb.index[fb._group[id(g)]],
                    fb.index[fb._group[id(guest)]], fb.H, fb.G, fb.v_cell)
         else:
             bar = (False, none_f, none_f, np.zeros(0, dtype=np.int64), none_i, none_i, none_f, none_f, none_f)
+        order = run.order[positions]
         bad = principal_group(du, system.local_block, g.gradS, g.gimps, st.be, st.F, st.v, mat,
                               system._material_table, g.anchor_node, lin, codes,
-                              system.posmap, system.node_stride, system.codes, data is not None,
-                              f_int, data if data is not None else np.zeros(0),
-                              trial.F, trial.J, trial.be, trial.sigma, trial.deps_p, trial.Q, trial.Q,
-                              run.order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo,
-                              *bar)
-        _inverted(system, run, bad)
+                              system.posmap, system.node_stride, system.codes, tangent,
+                              f_int, values, trial.F, trial.J, trial.be, trial.sigma, trial.deps_p,
+                              trial.Q, trial.Q, order, guest.gradS, guest.gimps, run.guest_anchor,
+                              run.guest_lo, *bar)
+        _inverted(system, run, order, bad)
+
+    run_split(split, call)

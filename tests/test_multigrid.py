@@ -118,9 +118,10 @@ def test_solver_key_accepts_the_multigrid_kinds(tmp_path):
     assert json.loads(path.read_text())["Solver"]["linear solver"] == "gmg-reuse"
 
 
-def _laplace_system(n: int, coefficient: np.ndarray):
+def _laplace_system(n: int, coefficient: np.ndarray, wide: bool = False):
     """A 3-component 7-point diffusion matrix on the (n + 1)^3 grid nodes (PETSc AIJ, the
-    structured node order), with a per-node ``coefficient``, and a right-hand side."""
+    structured node order), with a per-node ``coefficient``, and a right-hand side; ``wide``:
+    plus a weak coupling of nodes two apart along x (another pattern)."""
     import scipy.sparse as sp
     from petsc4py import PETSc
 
@@ -128,6 +129,9 @@ def _laplace_system(n: int, coefficient: np.ndarray):
     D = sp.diags([-np.ones(m - 1), 2 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1])
     I1 = sp.identity(m)
     L = sp.kron(I1, sp.kron(I1, D)) + sp.kron(I1, sp.kron(D, I1)) + sp.kron(D, sp.kron(I1, I1))
+    if wide:
+        W = sp.diags([-0.1 * np.ones(m - 2), 0.2 * np.ones(m), -0.1 * np.ones(m - 2)], [-2, 0, 2])
+        L = L + sp.kron(I1, sp.kron(I1, W))
     C = sp.diags(np.sqrt(coefficient))
     K = sp.kron(C @ L @ C + 1e-3 * sp.identity(m**3), sp.identity(3), format="csr")
     A = PETSc.Mat().createAIJ(size=K.shape, csr=(K.indptr.astype(PETSc.IntType),
@@ -138,33 +142,41 @@ def _laplace_system(n: int, coefficient: np.ndarray):
     return A, b
 
 
-def test_a_set_up_follows_each_matrix_of_the_same_pattern():
+def test_a_set_up_follows_each_matrix_of_the_same_pattern(monkeypatch):
     """cg-gmg on a second matrix of the same pattern but other values (a coefficient jump of
-    10^4 over half the grid) takes the iterations of a fresh solver: PCMG's Galerkin products
-    are those of the matrix solved, not of the first one (they were, before the kept copy)."""
+    10^4 over half the grid) gives a fresh solver's solution, bit for bit, in its iterations:
+    PCMG's Galerkin products and smoothers are those of the matrix solved (they were the first
+    one's before the kept copy), while the levels (the symbolic products) are made once per
+    pattern. A matrix of another pattern (a wider stencil) gets new levels, and again a fresh
+    solver's solution."""
     from mpi4py import MPI
 
-    from mpmx.fem import LinearSolver
+    from mpmx.fem import LinearSolver, linear
 
+    made = []
+    monkeypatch.setattr(linear, "set_levels", lambda *a, **k: made.append(1) or multigrid.set_levels(*a, **k))
     n = 16
     hierarchy = GridHierarchy(np.array([n, n, n]), np.arange((n + 1) ** 3), np.array([[0, (n + 1) ** 3]]), 0)
     z = multigrid._ids(np.array([n, n, n]))[:, 2]
     uniform, jump = np.ones(z.size), np.where(z > n // 2, 1e4, 1.0)
     fixed = np.zeros(0, dtype=np.int64)
 
-    def iterations(solver, coefficient):
-        A, b = _laplace_system(n, coefficient)
+    def solve(solver, coefficient, wide=False):
+        A, b = _laplace_system(n, coefficient, wide)
         before = solver.stats.krylov_iterations
-        solver.solve(A, b, fixed)
-        return solver.stats.krylov_iterations - before
+        x = solver.solve(A, b, fixed)
+        return x.array.copy(), solver.stats.krylov_iterations - before
 
     def fresh():
         return LinearSolver(MPI.COMM_SELF, "cg-gmg", 3 * (n + 1) ** 3, hierarchy=hierarchy)
 
     used = fresh()
-    assert iterations(used, uniform) <= 12
-    again, alone = iterations(used, jump), iterations(fresh(), jump)
-    assert again <= alone + 1, (again, alone)
+    assert solve(used, uniform)[1] <= 12
+    for coefficient, wide in ((jump, False), (uniform, False), (jump, True)):
+        (x, its), (x_ref, its_ref) = solve(used, coefficient, wide), solve(fresh(), coefficient, wide)
+        assert its == its_ref, (its, its_ref)
+        assert np.linalg.norm(x - x_ref) <= 1e-13 * np.linalg.norm(x_ref)
+    assert len(made) == 2 + 3  # the used solver's two patterns, the three fresh solvers
 
 
 def test_an_indefinite_matrix_turns_cg_into_gmres():

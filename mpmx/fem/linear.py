@@ -154,6 +154,8 @@ class LinearSolver:
     def _configure(self, kind: str) -> None:
         for P in getattr(self, "_interpolations", None) or []:
             P.destroy()
+        if getattr(self, "_G", None) is not None:
+            self._G.destroy()
         self.kind = kind
         if kind in sm.GEOMETRIC and self.comm.size > 1:
             # the parallel smoother (restricted additive Schwarz) is not symmetric: GMRES
@@ -162,6 +164,8 @@ class LinearSolver:
         self.multigrid = kind in sm.ITERATIVE  # AMG or geometric multigrid
         self.geometric = kind in sm.GEOMETRIC
         self._levels_made = False  # geometric: whether PCMG's levels exist
+        self._levels_key = None  # geometric: the pattern they were made for
+        self._G = None  # geometric: their kept fine matrix (the reuse kinds: the kept _P)
         self._interpolations = None  # geometric: the grid hierarchy's (PETSc), made once
         self.package = kind[:-len("-reuse")] if kind in sm.REUSE else kind
         self._P = None  # the kept preconditioner matrix (reuse), its pattern key
@@ -228,21 +232,29 @@ class LinearSolver:
             return {"pc_gamg_reuse_interpolation": "true"} if self.reuse else {}
         return {}
 
-    def _prepare_levels(self, A: PETSc.Mat) -> None:
-        """Geometric multigrid: PCMG's levels, interpolations and smoothers made anew for a
-        set-up on ``A`` (:func:`mpmx.fem.multigrid.set_levels`; collective). PETSc would
-        otherwise recompute only the numbers of its Galerkin products and smoothers for a new
-        matrix, and leave some of the last one's: a new matrix object of another pattern kept
-        the last pattern's products (measured on the cube's
-        second increment: 116 CG iterations instead of 39), one of the same pattern (or new
-        values in the same object) left stale parts of the hierarchy (a coefficient jump of
-        10^4 then took 20 CG iterations, where a fresh set-up takes 15, and the pressed sphere
-        60 per solve instead of 7). Copying a later matrix's values into a kept one and
-        recomputing only the numbers halves the cube's set-up (0.37 s against 0.81 s) but gave
-        the icosphere 516 CG iterations instead of 457 for no less time (70.0 s of solves
-        against 67.5 s) and 0.3 GB more memory: a whole set-up each time."""
+    def _prepare_levels(self, A: PETSc.Mat) -> PETSc.Mat:
+        """Geometric multigrid: PCMG's levels for a set-up on ``A``; returns the matrix to set
+        up and solve with: ``A``'s values in the levels' kept fine matrix (collective; for
+        the other kinds ``A`` itself).
+
+        PETSc's PCMG sets its finest residual matrix once (PCMGSetResidual at its first
+        set-up) and recomputes its Galerkin products in place at later ones: a new matrix
+        object of the same pattern left the residual on the first one (the pressed sphere took
+        60 CG iterations per solve instead of 7), one of another pattern kept the last
+        pattern's products (the cube's second increment: 116 CG iterations instead of 39). So
+        the levels, interpolations and smoothers are made anew for each new pattern, on a kept
+        copy of the matrix; a later matrix of the same pattern (the Newton iterations of a
+        step) has its values copied into that copy, and PETSc recomputes only the numbers:
+        the Galerkin products' and the ILU factors' symbolic phases, 0.4-0.5 s of the
+        icosphere's 1 s set-ups, are done once per step. The solution is the one of a fresh
+        set-up, bit for bit (tests/test_multigrid.py)."""
         if not self.geometric:
-            return
+            return A
+        key = _pattern_key(A)
+        if self._levels_made and key == self._levels_key:
+            if A is not self._G:
+                A.copy(self._G, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            return self._G
         if self._levels_made:
             self.ksp.reset()
         if self._interpolations is None:  # the grid's dofs, and the free bodies' past them
@@ -253,6 +265,15 @@ class LinearSolver:
         with self._options(self._solver_options()):
             self.ksp.setFromOptions()
         self._levels_made = True
+        self._levels_key = key
+        self._drop_levels_matrix()
+        self._G = A if A is self._P else A.duplicate(copy=True)
+        return self._G
+
+    def _drop_levels_matrix(self) -> None:
+        if self._G is not None and self._G is not self._P:
+            self._G.destroy()
+        self._G = None
 
     @contextmanager
     def _options(self, values: dict):
@@ -281,7 +302,7 @@ class LinearSolver:
         return self._options(values)
 
     def _solve(self, A: PETSc.Mat, rhs: PETSc.Vec, x: PETSc.Vec) -> int:
-        self._prepare_levels(A)
+        A = self._prepare_levels(A)
         with self._factor_options():
             self.ksp.setOperators(A)
             t0 = time.perf_counter()
@@ -502,6 +523,8 @@ class LinearSolver:
         """Drop the kept preconditioner (the next solve makes a new one, analysis included), as
         a run restarted from a checkpoint starts: called where a checkpoint is written, so that
         a restarted run repeats the uninterrupted one bit for bit."""
+        self._drop_levels_matrix()
+        self._levels_key = None  # geometric: new levels at the next set-up
         if self._P is not None:
             self._P.destroy()
             self._P = None
@@ -526,6 +549,7 @@ class LinearSolver:
 
     def release(self) -> None:
         """Free the kept preconditioner and matrix (the factor is the largest memory of a run)."""
+        self._drop_levels_matrix()
         if self._P is not None:
             self._P.destroy()
             self._P = None
