@@ -142,7 +142,8 @@ def _laplace_system(n: int, coefficient: np.ndarray, wide: bool = False):
     return A, b
 
 
-def test_a_set_up_follows_each_matrix_of_the_same_pattern(monkeypatch):
+@pytest.mark.parametrize("symmetric", [True, False])  # CG with ICC(0), GMRES with ILU(0)
+def test_a_set_up_follows_each_matrix_of_the_same_pattern(monkeypatch, symmetric):
     """cg-gmg on a second matrix of the same pattern but other values (a coefficient jump of
     10^4 over half the grid) gives a fresh solver's solution, bit for bit, in its iterations:
     PCMG's Galerkin products and smoothers are those of the matrix solved (they were the first
@@ -168,7 +169,8 @@ def test_a_set_up_follows_each_matrix_of_the_same_pattern(monkeypatch):
         return x.array.copy(), solver.stats.krylov_iterations - before
 
     def fresh():
-        return LinearSolver(MPI.COMM_SELF, "cg-gmg", 3 * (n + 1) ** 3, hierarchy=hierarchy)
+        return LinearSolver(MPI.COMM_SELF, "cg-gmg", 3 * (n + 1) ** 3, hierarchy=hierarchy,
+                            symmetric=symmetric)
 
     used = fresh()
     assert solve(used, uniform)[1] <= 12
