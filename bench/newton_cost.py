@@ -33,7 +33,13 @@ The machine is shared (2 cores): the two runs of a case follow each other, and t
 only comparable within a case.
 
 Run: .venv/bin/python bench/newton_cost.py [--cases sphere footing cube32] [--baseline TREE]
-     [--before sphere=mumps] [--after sphere=mumps-reuse] [--after-solver CASE=JSON]
+     [--baseline-python PY] [--before sphere=mumps] [--after sphere=mumps-reuse]
+     [--after-solver CASE=JSON]
+
+The base of 24 Dec 2026 ran in a venv of its own: /usr/bin/python3 -m venv
+--system-site-packages V; V/bin/pip install --no-deps -e TREE; V/bin/pip install trimesh==4.5.3
+rtree; then --baseline TREE --baseline-python V/bin/python (pip gives today's venv trimesh
+5.2.5, which makes the base's r-tree contact search 1.6x slower).
 """
 from __future__ import annotations
 
@@ -169,13 +175,14 @@ def worker(path: str, kind: str, out: str, solver_json: str = "{}") -> None:
     }))
 
 
-def run(path: Path, kind: str, folder: Path, solver: dict | None = None, tree: str | None = None) -> dict:
+def run(path: Path, kind: str, folder: Path, solver: dict | None = None, tree: str | None = None,
+        python: str | None = None) -> dict:
     import os
 
     tag = abs(hash(json.dumps(solver or {}, sort_keys=True)))
     out = folder / f"{path.stem}_{kind}_{tag}.out.json"
     env = dict(os.environ, PYTHONPATH=tree) if tree else None
-    subprocess.run([sys.executable, __file__, "--worker", str(path), kind, str(out),
+    subprocess.run([python or sys.executable, __file__, "--worker", str(path), kind, str(out),
                     json.dumps(solver or {})], check=True, env=env)
     return json.loads(out.read_text())
 
@@ -207,6 +214,10 @@ def main(argv=None) -> None:
     ap.add_argument("--baseline", metavar="TREE",
                     help="also run the main before issue 15 from this source tree (a worktree of "
                          "bab21b6), as 'base': the speed-ups are given against it too")
+    ap.add_argument("--baseline-python", metavar="PY",
+                    help="the interpreter of the 'base' runs (default this one): e.g. a venv with "
+                         "the base tree installed and trimesh 4.5.3, whose closest-point queries "
+                         "(the base's contact search) are 1.6x faster than trimesh 5.2.5's")
     ap.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -219,7 +230,8 @@ def main(argv=None) -> None:
         folder = Path(tmp)
         for case in args.cases:
             path = INPUTS[case](folder)
-            base = run(path, "base", folder, tree=args.baseline) if args.baseline else None
+            base = (run(path, "base", folder, tree=args.baseline, python=args.baseline_python)
+                    if args.baseline else None)
             ref = run(path, before[case], folder, BEFORE_SOLVER)
             new = run(path, after[case], folder, after_solver[case])
             results[case] = {"before": ref, "after": new, "base": base}

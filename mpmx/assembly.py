@@ -31,7 +31,7 @@ from mpmx.fbar import FBarCells
 from mpmx.gimp import GimpBasis, StencilGroup, stencil_offsets
 from mpmx.grid import StructuredGrid
 from mpmx.kernel_runs import (KernelRun, hencky_passes, kernel_runs, kernel_threads, plastic_passes,
-                               thread_split)
+                               slab_split)
 from mpmx.materials import update as material_kernel
 from mpmx.points import GimpState
 from mpmx.tensor import det_inv3
@@ -488,15 +488,16 @@ class StepSystem:
         """The compiled kernel's passes of this step (:func:`kernel_runs`)."""
         return kernel_runs(self.basis.groups, self.grid)
 
-    def kernel_plan(self) -> tuple[list["KernelRun"], list, list]:
-        """:attr:`kernel_runs`, their stencil tables (:meth:`_stencil_tables`) and their entries
-        shared among this rank's threads (:func:`thread_split`); made once for the runs."""
+    def kernel_plan(self) -> tuple[list["KernelRun"], list, list, int]:
+        """:attr:`kernel_runs`, their stencil tables (:meth:`_stencil_tables`), their entries in
+        slabs (:func:`slab_split`) and the threads of this rank (:func:`kernel_threads`); made
+        once for the runs."""
         runs = self.kernel_runs
         plan = self.__dict__.get("_kernel_plan")
         if plan is None or plan[0] is not runs:
             tables = [self._stencil_tables(run.group.offsets) for run in runs]
-            split = thread_split(runs, self.grid, kernel_threads(self.bg.comm.size))
-            plan = self.__dict__["_kernel_plan"] = (runs, tables, split)
+            plan = (runs, tables, slab_split(runs, self.grid), kernel_threads(self.bg.comm.size))
+            self.__dict__["_kernel_plan"] = plan
         return plan
 
     def _gimp_chunk(self, g: StencilGroup, dofs: np.ndarray, sl: slice, du: np.ndarray,

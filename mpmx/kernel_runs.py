@@ -104,54 +104,52 @@ def kernel_threads(ranks: int = 1) -> int:
     return max(cores // max(ranks, 1), 1)
 
 
-def thread_split(runs: list[KernelRun], grid: StructuredGrid, threads: int) -> list[list[list[tuple[int, np.ndarray]]]]:
-    """The entries of the passes' ``order`` arrays shared among ``threads`` so that no two
-    entries done at the same time touch the same matrix rows, force rows or F-bar cells.
+#: GIMP entries below which the passes keep the plain visit order (one thread): the tutorial's
+#: 64 GIMPs, where a thread costs more than it saves, keep their numbers to the last digit
+MIN_SPLIT_ENTRIES = 1024
+#: slabs per phase the split aims at (more than the threads of a machine, for the balance)
+SLABS_PER_PHASE = 8
 
-    The entries are cut into ``threads`` slabs of about equal count along the axis over
-    which their stencils' anchors spread most. An entry whose stencil lies inside its slab
-    (its node range [a, a + w], w the widest stencil in cells) goes to the first phase, where
-    the slabs run side by side; the entries whose stencils reach into the next slab go to the
-    second phase, side by side too when the slabs are thicker than 2 w (else in one thread).
-    Returns phases -> threads -> [(run index, positions in its order)], or a single thread
-    with everything when the entries cannot be cut (one layer, or ``threads`` 1)."""
-    everything = [[[(r, np.arange(run.order.size)) for r, run in enumerate(runs)]]]
-    if threads <= 1 or not runs:
-        return everything
+
+def slab_split(runs: list[KernelRun], grid: StructuredGrid) -> list[list[list[tuple[int, np.ndarray]]]]:
+    """The entries of the passes' ``order`` arrays in slabs that threads can do side by side.
+
+    The anchors of the entries' runs are cut into slabs of ``thickness`` node layers along
+    the axis over which they spread most, thicker than the widest stencil (w cells): an entry
+    at layer c touches the node layers [c, c + w], so two slabs that are not neighbours never
+    touch the same matrix rows, force rows or F-bar cells. The even slabs form the first phase,
+    the odd ones the second. Each entry is done by one slab, in its order of the run, and each
+    matrix entry receives its sums phase after phase, slab by slab: the result does not depend
+    on how many threads share a phase (one gives the same bits as eight).
+
+    Returns phases -> slabs -> [(run index, positions in its order)]: a single phase of a
+    single slab, the plain order, below :data:`MIN_SPLIT_ENTRIES` entries."""
+    plain = [[[(r, np.arange(run.order.size)) for r, run in enumerate(runs)]]]
+    if not runs or sum(run.order.size for run in runs) < MIN_SPLIT_ENTRIES:
+        return plain
     layers = []
-    for run in runs:  # the anchor node of each entry's run (ijk)
+    for run in runs:  # the anchor node (ijk) of each entry's run
         e = run.order
         node = np.where(e >= 0, run.group.anchor_node[np.maximum(e, 0)],
                         run.guest_anchor[np.maximum(-1 - e, 0)] if run.guest_anchor.size else 0)
         layers.append(grid.node_ijk(node))
     every = np.concatenate(layers)
-    if every.shape[0] < 16 * threads:
-        return everything
-    axis = int(np.argmax(every.max(axis=0) - every.min(axis=0)))
+    lo, span = every.min(axis=0), every.max(axis=0) - every.min(axis=0) + 1
+    axis = int(np.argmax(span))
     width = max(int(run.group.shape[axis]) for run in runs)
-    c_all = np.sort(every[:, axis])
-    bounds = np.unique(c_all[(np.arange(1, threads) * c_all.size) // threads])
-    bounds = bounds[(bounds > c_all[0])]
-    if bounds.size == 0:
-        return everything
-    edges = np.concatenate([[-np.inf], bounds, [np.inf]])
-    parallel_bands = bool(np.all(np.diff(bounds) >= 2 * width)) if bounds.size > 1 else True
-    first = [[] for _ in range(edges.size - 1)]
-    second = [[] for _ in range(edges.size - 1)]
+    thickness = max(width + 1, -(-int(span[axis]) // (2 * SLABS_PER_PHASE)))
+    slabs = -(-int(span[axis]) // thickness)
+    if slabs < 2:
+        return plain
+    tasks = [[] for _ in range(slabs)]
     for r, ijk in enumerate(layers):
-        c = ijk[:, axis]
-        slab = np.searchsorted(bounds, c, side="right")  # b_t <= c < b_(t+1)
-        inside = c + width < edges[slab + 1]
-        for t in range(edges.size - 1):
-            mine = slab == t
-            a, b = np.flatnonzero(mine & inside), np.flatnonzero(mine & ~inside)
-            if a.size:
-                first[t].append((r, a))
-            if b.size:
-                second[t].append((r, b))
-    if not parallel_bands:
-        second = [[task for band in second for task in band]]
-    return [[tasks for tasks in phase if tasks] for phase in (first, second)]
+        slab = (ijk[:, axis] - lo[axis]) // thickness
+        order = np.argsort(slab, kind="stable")  # by slab, each in the run's order
+        bounds = np.searchsorted(slab[order], np.arange(slabs + 1))
+        for k in range(slabs):
+            if bounds[k + 1] > bounds[k]:
+                tasks[k].append((r, order[bounds[k]:bounds[k + 1]]))
+    return [[t for t in tasks[first::2] if t] for first in (0, 1)]
 
 
 _POOL: ThreadPoolExecutor | None = None
@@ -159,25 +157,28 @@ _POOL: ThreadPoolExecutor | None = None
 
 def _pool(threads: int) -> ThreadPoolExecutor:
     global _POOL
-    if _POOL is None or _POOL._max_workers < threads:
+    if _POOL is None or _POOL._max_workers != threads:
+        if _POOL is not None:
+            _POOL.shutdown()
         _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="mpmx-kernel")
     return _POOL
 
 
-def run_split(split, call) -> None:
-    """Run ``call(run index, positions)`` (the positions of that run's order entries; it
-    returns the position among them of an inverted GIMP, or -1) over the tasks of ``split``
-    (:func:`thread_split`), phase after phase, the threads of a phase side by side (the
-    kernels release the GIL). Raises the first error of a phase once all its threads end."""
+def run_split(split, call, threads: int) -> None:
+    """Run ``call(run index, positions)`` (the positions of that run's order entries) over the
+    slabs of ``split`` (:func:`slab_split`), phase after phase, the slabs of a phase on up to
+    ``threads`` threads side by side (the kernels release the GIL). Raises the first error of
+    a phase once all its slabs are done."""
     def do(tasks):
         for r, positions in tasks:
             call(r, positions)
 
     for phase in split:
-        if len(phase) == 1:
-            do(phase[0])
+        if threads <= 1 or len(phase) == 1:
+            for tasks in phase:
+                do(tasks)
             continue
-        futures = [_pool(len(phase)).submit(do, tasks) for tasks in phase]
+        futures = [_pool(threads).submit(do, tasks) for tasks in phase]
         errors = [f.exception() for f in futures]
         for error in errors:
             if error is not None:
@@ -200,12 +201,12 @@ def _inverted(system, run: KernelRun, order: np.ndarray, bad: int) -> None:
 def hencky_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.ndarray | None) -> None:
     """:meth:`mpmx.assembly.StepSystem._gimp_chunk` for every (plain Hencky) GIMP of
     ``system``: :func:`mpmx.compiled.hencky_group` over each :class:`KernelRun`, shared among
-    the threads of ``system.kernel_plan()`` (:func:`thread_split`)."""
+    the threads of ``system.kernel_plan()`` (:func:`slab_split`)."""
     from mpmx.compiled import hencky_group
 
     st = system.state
     lam, mu = system.lame
-    runs, tables, split = system.kernel_plan()
+    runs, tables, split, threads = system.kernel_plan()
     tangent, values = data is not None, data if data is not None else np.zeros(0)
 
     def call(r, positions):
@@ -220,7 +221,7 @@ def hencky_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.nda
                            order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo)
         _inverted(system, run, order, bad)
 
-    run_split(split, call)
+    run_split(split, call, threads)
     trial.deps_p[:] = 0.0
 
 
@@ -231,7 +232,7 @@ def plastic_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.nd
 
     st, fb = system.state, system.fbar
     mat = system.material_rows
-    runs, tables, split = system.kernel_plan()
+    runs, tables, split, threads = system.kernel_plan()
     tangent, values = data is not None, data if data is not None else np.zeros(0)
     none_i, none_f = np.zeros((0, 0), dtype=np.int64), np.zeros(0)
 
@@ -253,4 +254,4 @@ def plastic_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.nd
                               run.guest_lo, *bar)
         _inverted(system, run, order, bad)
 
-    run_split(split, call)
+    run_split(split, call, threads)

@@ -1,12 +1,13 @@
-"""The compiled passes shared among threads (mpmx.kernel_runs.thread_split): each GIMP done once,
-no two threads of a phase on the same matrix rows, and the residual, tangent and trial state of
-one thread."""
+"""The compiled passes in slabs that threads do side by side (mpmx.kernel_runs.slab_split): each
+GIMP done once, no two slabs of a phase on the same matrix rows, the same bits on 1 and 3
+threads, and the plain visit order's residual, tangent and trial state to round-off."""
 import numpy as np
 import pytest
 from conftest import deformed_model, offset_block
 
 from mpmx.fem import to_scipy
-from mpmx.kernel_runs import thread_split
+from mpmx import kernel_runs
+from mpmx.kernel_runs import slab_split
 from mpmx.log import RunLog
 from mpmx.simulation import setup_step
 
@@ -30,31 +31,32 @@ def straddling_model(tmp_path):
     return deformed_model(tmp_path, edit)
 
 
-@pytest.mark.parametrize("threads", [2, 3])
-def test_threads_share_the_entries_without_overlap(tmp_path, threads):
+def test_slabs_share_the_entries_without_overlap(tmp_path):
     system = setup_step(straddling_model(tmp_path), 1.0, 1.0, RunLog(quiet=True)).system
     runs = system.kernel_runs
-    split = thread_split(runs, system.grid, threads)
-    assert len(split[0]) >= 2  # really shared
+    split = slab_split(runs, system.grid)
+    assert len(split) == 2 and len(split[0]) >= 2  # really shared
     seen = [np.zeros(run.order.size, dtype=int) for run in runs]
     for phase in split:
         owner = {}
-        for t, tasks in enumerate(phase):
+        for k, tasks in enumerate(phase):
             for r, positions in tasks:
                 run = runs[r]
                 seen[r][positions] += 1
+                assert np.all(np.diff(positions) > 0)  # in the run's order
                 e = run.order[positions]
                 anchor = np.where(e >= 0, run.group.anchor_node[np.maximum(e, 0)],
                                   run.guest_anchor[np.maximum(-1 - e, 0)] if run.guest_anchor.size else 0)
                 for node in np.unique(anchor[:, None] + run.group.node_shift[None, :]):
-                    assert owner.setdefault(int(node), t) == t, "two threads of a phase share a node"
+                    assert owner.setdefault(int(node), k) == k, "two slabs of a phase share a node"
     assert all(np.all(s == 1) for s in seen)
 
 
 @pytest.mark.parametrize("plastic", [False, True])
 def test_threads_give_the_one_thread_result(tmp_path, monkeypatch, plastic):
     """Hencky (its own kernel) and von Mises with F-bar (the plastic kernel): r, K and the trial
-    state with 3 threads are those of one, to round-off (the sums run in another order)."""
+    state of the slabs are the same bits on 1 and 3 threads, and those of the plain visit order
+    to round-off (the sums run in another order)."""
     from test_plastic_kernel import _mixed
 
     model = straddling_model(tmp_path)
@@ -66,17 +68,23 @@ def test_threads_give_the_one_thread_result(tmp_path, monkeypatch, plastic):
     system = setup_step(model, 1.0, 1.0, RunLog(quiet=True)).system
     assert system.compiled != plastic and (system.compiled_plastic or not plastic)
     results = []
-    for threads in ("1", "3"):
+    for threads, plain in (("1", False), ("3", False), ("1", True)):
         monkeypatch.setenv("MPMX_THREADS", threads)
+        monkeypatch.setattr(kernel_runs, "MIN_SPLIT_ENTRIES", 10**9 if plain else 1024)
         system.__dict__.pop("_kernel_plan", None)
-        results.append(system.evaluate(du))
-        assert len(system.kernel_plan()[2][0]) == 1 if threads == "1" else len(system.kernel_plan()[2][0]) >= 2
-    (r1, _, _, K1, t1, _), (r3, _, _, K3, t3, _) = results
-    assert np.linalg.norm(r3 - r1) <= 1e-13 * np.linalg.norm(r1)
-    K1, K3 = to_scipy(K1), to_scipy(K3)
-    assert abs(K3 - K1).max() <= 1e-13 * abs(K1).max()
-    for name in ("F", "J", "be", "sigma", "deps_p"):  # (b_e's eigenvectors start from the last's)
-        a, b = getattr(t3, name), getattr(t1, name)
+        if system.eig_hint is not None:  # the eigenvectors of b_e start from the last's
+            system.eig_hint[:] = np.eye(3)
+        r, _, _, K, trial, _ = system.evaluate(du)
+        results.append((r, to_scipy(K), trial))
+        assert system.kernel_plan()[3] == int(threads) and (len(system.kernel_plan()[2]) == 1) == plain
+    (r1, K1, t1), (r3, K3, t3), (rp, Kp, tp) = results
+    names = ("F", "J", "be", "sigma", "deps_p")
+    assert np.array_equal(r1, r3) and np.array_equal(K1.data, K3.data)  # the same bits
+    assert all(np.array_equal(getattr(t1, name), getattr(t3, name)) for name in names)
+    assert np.linalg.norm(r1 - rp) <= 1e-13 * np.linalg.norm(rp)  # the plain order: round-off
+    assert abs(K1 - Kp).max() <= 1e-13 * abs(Kp).max()
+    for name in names:
+        a, b = getattr(t1, name), getattr(tp, name)
         assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * max(np.abs(b).max(), 1e-300)), name
     if plastic:
         assert 0.0 < np.mean(t1.deps_p > 0) < 1.0

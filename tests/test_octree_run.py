@@ -37,10 +37,14 @@ def hencky(L: float, E: float = 1e6, L0: float = 0.8) -> float:
 
 def test_uniform_octree_gives_the_uniform_tutorial_row(tmp_path):
     """`uniform`: the octree path with every leaf at dx refined solves the same problem as the
-    structured path: the summary row agrees to round-off (the tutorial row itself is fixed)."""
+    structured path: the summary row agrees to round-off (the tutorial row itself is fixed, to
+    the last digits the CPU decides: 0.6000191760613223 and -383521.2264361261 on the Intel
+    machines of earlier sessions, ...3222 and ...2605 on an AMD EPYC, ...3224 and ...268 there
+    with MPMX_COMPILED=0)."""
     ref = run(tutorial(), tmp_path / "none").summary
     octree = run(tutorial(adaptivity="uniform"), tmp_path / "uniform").summary
-    assert ref["final_height"] == 0.6000191760613223 and ref["avg_stress_zz"] == -383521.2264361261
+    assert ref["final_height"] == pytest.approx(0.6000191760613223, rel=1e-14, abs=0)
+    assert ref["avg_stress_zz"] == pytest.approx(-383521.2264361261, rel=1e-14, abs=0)
     for key in ("final_height", "avg_stress_zz", "min_rb_pos"):
         assert octree[key] == pytest.approx(ref[key], rel=1e-12, abs=0)
 

@@ -73,7 +73,9 @@ def assert_same(res, ref):
         assert len(e) == len(f)
         for x, y in zip(e, f):
             if y > 1e-10:  # the final errors are round-off
-                assert abs(x - y) <= 1e-6 * y, (e, f)
+                # the ranks sum in another order: a round-off of about 1e-12 in the errors
+                # (the larger block's third error, 6.9e-7, is 1.1e-12 apart on an AMD EPYC)
+                assert abs(x - y) <= 1e-6 * y + 1e-11, (e, f)
 
 
 @pytest.mark.parametrize("case", ["tutorial", "larger"])
@@ -94,7 +96,9 @@ def test_sliding_block_with_friction_on_2_ranks(tmp_path):
     GIMPs migrate): the same forces and positions as in serial."""
     res = run_example(tmp_path, "sliding_block")
     assert res[1]["gids"] == res[2]["gids"]
-    np.testing.assert_allclose(res[2]["body_forces"], res[1]["body_forces"], rtol=1e-8, atol=1e-8)
+    # (a component zero but for round-off: 6e-8 N apart on an AMD EPYC, of forces up to 640 N)
+    scale = np.abs(res[1]["body_forces"]).max()
+    np.testing.assert_allclose(res[2]["body_forces"], res[1]["body_forces"], rtol=1e-8, atol=1e-9 * scale)
     np.testing.assert_allclose(res[2]["x"], res[1]["x"], rtol=0, atol=1e-10)
     assert res[1]["body_forces"][-1][0][0] == pytest.approx(-0.3 * 640.0, rel=1e-6)  # mu N on the base
 
