@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from mpmx.fem import multigrid
+from mpmx.fem import to_scipy
 from mpmx.fem.multigrid import GridHierarchy, level_cells, node_interpolation
 
 from conftest import write_input
@@ -143,19 +144,19 @@ def _laplace_system(n: int, coefficient: np.ndarray, wide: bool = False):
 
 
 @pytest.mark.parametrize("symmetric", [True, False])  # CG with ICC(0), GMRES with ILU(0)
-def test_a_set_up_follows_each_matrix_of_the_same_pattern(monkeypatch, symmetric):
-    """cg-gmg on a second matrix of the same pattern but other values (a coefficient jump of
-    10^4 over half the grid) gives a fresh solver's solution, bit for bit, in its iterations:
-    PCMG's Galerkin products and smoothers are those of the matrix solved (they were the first
+def test_kept_levels_follow_each_matrix_of_the_same_pattern(monkeypatch, symmetric):
+    """cg-gmg on matrices of the same pattern but other values (a coefficient jump of 10^4 over
+    half the grid, then back) gives a fresh solver's solution, bit for bit, in its iterations:
+    the Galerkin products and smoothers are those of the matrix solved (they were the first
     one's before the kept copy), while the levels (the symbolic products) are made once per
     pattern. A matrix of another pattern (a wider stencil) gets new levels, and again a fresh
-    solver's solution."""
+    solver's solution; each is the direct solution to the Krylov tolerance."""
     from mpi4py import MPI
 
-    from mpmx.fem import LinearSolver, linear
+    from mpmx.fem import LinearSolver
 
-    made = []
-    monkeypatch.setattr(linear, "set_levels", lambda *a, **k: made.append(1) or multigrid.set_levels(*a, **k))
+    made, original = [], multigrid.set_levels
+    monkeypatch.setattr(multigrid, "set_levels", lambda *a, **k: made.append(1) or original(*a, **k))
     n = 16
     hierarchy = GridHierarchy(np.array([n, n, n]), np.arange((n + 1) ** 3), np.array([[0, (n + 1) ** 3]]), 0)
     z = multigrid._ids(np.array([n, n, n]))[:, 2]
@@ -163,10 +164,14 @@ def test_a_set_up_follows_each_matrix_of_the_same_pattern(monkeypatch, symmetric
     fixed = np.zeros(0, dtype=np.int64)
 
     def solve(solver, coefficient, wide=False):
+        import scipy.sparse.linalg as sla
+
         A, b = _laplace_system(n, coefficient, wide)
+        exact = sla.spsolve(to_scipy(A).tocsc(), b.array.copy())
         before = solver.stats.krylov_iterations
-        x = solver.solve(A, b, fixed)
-        return x.array.copy(), solver.stats.krylov_iterations - before
+        x = solver.solve(A, b, fixed).array.copy()
+        assert np.linalg.norm(x - exact) <= 1e-8 * np.linalg.norm(exact)
+        return x, solver.stats.krylov_iterations - before
 
     def fresh():
         return LinearSolver(MPI.COMM_SELF, "cg-gmg", 3 * (n + 1) ** 3, hierarchy=hierarchy,
@@ -177,7 +182,7 @@ def test_a_set_up_follows_each_matrix_of_the_same_pattern(monkeypatch, symmetric
     for coefficient, wide in ((jump, False), (uniform, False), (jump, True)):
         (x, its), (x_ref, its_ref) = solve(used, coefficient, wide), solve(fresh(), coefficient, wide)
         assert its == its_ref, (its, its_ref)
-        assert np.linalg.norm(x - x_ref) <= 1e-13 * np.linalg.norm(x_ref)
+        assert np.array_equal(x, x_ref)
     assert len(made) == 2 + 3  # the used solver's two patterns, the three fresh solvers
 
 

@@ -14,7 +14,7 @@ from mpmx import solver_model as sm
 from mpmx.errors import SingularMatrixError, StepFailure
 from mpmx.fem.distributed import DistributedSystem, to_scipy  # noqa: F401
 from mpmx.fem.forcing import Forcing, SolverStats  # noqa: F401 (mpmx.fem.linear.Forcing)
-from mpmx.fem.multigrid import set_levels
+from mpmx.fem.multigrid import KeptLevels
 from mpmx.fem.singular import free_rigid_modes, free_text
 
 
@@ -152,10 +152,8 @@ class LinearSolver:
         return self.reuse
 
     def _configure(self, kind: str) -> None:
-        for P in getattr(self, "_interpolations", None) or []:
-            P.destroy()
-        if getattr(self, "_G", None) is not None:
-            self._G.destroy()
+        if getattr(self, "levels", None) is not None:
+            self.levels.destroy()
         self.kind = kind
         if kind in sm.GEOMETRIC and self.comm.size > 1:
             # the parallel smoother (restricted additive Schwarz) is not symmetric: GMRES
@@ -163,10 +161,8 @@ class LinearSolver:
         self.reuse = kind in sm.REUSE or kind in ("gamg-reuse", "gmg-reuse")
         self.multigrid = kind in sm.ITERATIVE  # AMG or geometric multigrid
         self.geometric = kind in sm.GEOMETRIC
-        self._levels_made = False  # geometric: whether PCMG's levels exist
-        self._levels_key = None  # geometric: the pattern they were made for
-        self._G = None  # geometric: their kept fine matrix (the reuse kinds: the kept _P)
-        self._interpolations = None  # geometric: the grid hierarchy's (PETSc), made once
+        # geometric: PCMG's levels on a kept fine matrix, made once per pattern
+        self.levels = KeptLevels(self.hierarchy, self.comm) if self.geometric else None
         self.package = kind[:-len("-reuse")] if kind in sm.REUSE else kind
         self._P = None  # the kept preconditioner matrix (reuse), its pattern key
         self._P_key = None
@@ -233,47 +229,19 @@ class LinearSolver:
         return {}
 
     def _prepare_levels(self, A: PETSc.Mat) -> PETSc.Mat:
-        """Geometric multigrid: PCMG's levels for a set-up on ``A``; returns the matrix to set
-        up and solve with: ``A``'s values in the levels' kept fine matrix (collective; for
-        the other kinds ``A`` itself).
-
-        PETSc's PCMG sets its finest residual matrix once (PCMGSetResidual at its first
-        set-up) and recomputes its Galerkin products in place at later ones: a new matrix
-        object of the same pattern left the residual on the first one (the pressed sphere took
-        60 CG iterations per solve instead of 7), one of another pattern kept the last
-        pattern's products (the cube's second increment: 116 CG iterations instead of 39). So
-        the levels, interpolations and smoothers are made anew for each new pattern, on a kept
-        copy of the matrix; a later matrix of the same pattern (the Newton iterations of a
-        step) has its values copied into that copy, and PETSc recomputes only the numbers:
-        the Galerkin products' and the ILU factors' symbolic phases, 0.4-0.5 s of the
-        icosphere's 1 s set-ups, are done once per step. The solution is the one of a fresh
-        set-up, bit for bit (tests/test_multigrid.py)."""
+        """Geometric multigrid: PCMG's levels for a set-up on ``A``
+        (:class:`mpmx.fem.multigrid.KeptLevels`: new ones for a new pattern, else ``A``'s
+        values in their kept fine matrix); returns the matrix to set up and solve with
+        (collective). The other kinds: ``A`` itself."""
         if not self.geometric:
             return A
-        key = _pattern_key(A)
-        if self._levels_made and key == self._levels_key:
-            if A is not self._G:
-                A.copy(self._G, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-            return self._G
-        if self._levels_made:
-            self.ksp.reset()
-        if self._interpolations is None:  # the grid's dofs, and the free bodies' past them
-            extra = A.getSize()[0] - 3 * self.hierarchy.owner[0].size
-            self._interpolations = self.hierarchy.petsc_interpolations(self.comm, extra)
-        set_levels(self.ksp.getPC(), self._interpolations, parallel=self.comm.size > 1,
-                   symmetric=self.symmetric)
-        with self._options(self._solver_options()):
-            self.ksp.setFromOptions()
-        self._levels_made = True
-        self._levels_key = key
-        self._drop_levels_matrix()
-        self._G = A if A is self._P else A.duplicate(copy=True)
-        return self._G
 
-    def _drop_levels_matrix(self) -> None:
-        if self._G is not None and self._G is not self._P:
-            self._G.destroy()
-        self._G = None
+        def configure():
+            with self._options(self._solver_options()):
+                self.ksp.setFromOptions()
+
+        return self.levels.operator(self.ksp, A, _pattern_key(A), self.symmetric, configure,
+                                    kept=self._P)
 
     @contextmanager
     def _options(self, values: dict):
@@ -523,8 +491,8 @@ class LinearSolver:
         """Drop the kept preconditioner (the next solve makes a new one, analysis included), as
         a run restarted from a checkpoint starts: called where a checkpoint is written, so that
         a restarted run repeats the uninterrupted one bit for bit."""
-        self._drop_levels_matrix()
-        self._levels_key = None  # geometric: new levels at the next set-up
+        if self.levels is not None:
+            self.levels.forget()  # new levels at the next set-up
         if self._P is not None:
             self._P.destroy()
             self._P = None
@@ -549,16 +517,14 @@ class LinearSolver:
 
     def release(self) -> None:
         """Free the kept preconditioner and matrix (the factor is the largest memory of a run)."""
-        self._drop_levels_matrix()
+        if self.levels is not None:
+            self.levels.destroy()
         if self._P is not None:
             self._P.destroy()
             self._P = None
         if self.ksp_residual is not None:
             self.ksp_residual.destroy()
         self.ksp.destroy()
-        for P in self._interpolations or []:
-            P.destroy()
-        self._interpolations = None
         self._ready = False
 
     def _check(self, A: PETSc.Mat, fixed: np.ndarray, reason: int, step: float) -> None:
