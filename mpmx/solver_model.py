@@ -15,7 +15,11 @@ The choices (`"linear solver"` in the input):
 - ``gamg-reuse``: the same preconditioner kept across Newton iterations and increments, the
   Krylov solves inexact as for the reuse of a factorisation (:data:`GAMG_REBUILD_ITERATIONS`).
 - ``cg-gmg``, ``gmg-reuse``: the same two with geometric multigrid on the structured background
-  grid (:mod:`mpmx.fem.multigrid`) in place of AMG; on the octree their AMG twins.
+  grid (:mod:`mpmx.fem.multigrid`) in place of AMG; on the octree their AMG twins. ``cg-gmg``
+  sets up each Newton matrix anew but, since 24 Dec 2026, solves it inexactly as the reuse
+  kinds do (at most 1e-8 of the true residual): 4.4 CG iterations per solve on the pressed
+  icosphere instead of 7.7 (the cost model below still counts the 7.4 of solves to 1e-12, so
+  it predicts cg-gmg a little dearer than it is).
 - ``auto``: :func:`choose`, from the costs below and the memory.
 
 The model (seconds and bytes, n = dofs of the background mesh, G = GIMPs), fitted to a rigid
@@ -161,7 +165,7 @@ def seconds_per_iteration(kind: str, n_dofs: int) -> float:
         return factor_seconds(n_dofs) / LU_ITERATIONS_PER_REBUILD + LU_KRYLOV_PER_SOLVE * apply
     if kind in GEOMETRIC:
         setup, cycle = GMG_SETUP_SECONDS_PER_DOF * n_dofs, GMG_CYCLE_SECONDS_PER_DOF * n_dofs
-        if kind == "cg-gmg":  # to 1e-12, a set-up per solve
+        if kind == "cg-gmg":  # a set-up per solve (counted at its iterations to 1e-12)
             return setup + GMG_KRYLOV_EXACT * cycle
         return setup / GMG_ITERATIONS_PER_REBUILD + GMG_KRYLOV_PER_SOLVE * cycle
     setup = GAMG_SETUP_SECONDS_PER_DOF * n_dofs
