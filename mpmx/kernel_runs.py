@@ -2,7 +2,8 @@
 GIMPs whose stencil lies inside a larger group's join its runs as guests, so one scatter
 serves both (:func:`mpmx.compiled.hencky_group`, :func:`mpmx.plastic_kernel.principal_group`);
 :func:`hencky_passes` and :func:`plastic_passes` run them for a
-:class:`mpmx.assembly.StepSystem`."""
+:class:`mpmx.assembly.StepSystem`, on the rank's threads (:func:`kernel_threads`) in slabs that
+never share a matrix row within a phase (:func:`slab_split`, :func:`run_split`)."""
 from __future__ import annotations
 
 import os
