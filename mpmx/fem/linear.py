@@ -233,20 +233,15 @@ class LinearSolver:
             return {"pc_gamg_reuse_interpolation": "true"} if self.reuse else {}
         return {}
 
-    def _prepare_levels(self, A: PETSc.Mat) -> PETSc.Mat:
-        """Geometric multigrid: PCMG's levels for a set-up on ``A``
-        (:class:`mpmx.fem.multigrid.KeptLevels`: new ones for a new pattern, else ``A``'s
-        values in their kept fine matrix); returns the matrix to set up and solve with
-        (collective). The other kinds: ``A`` itself."""
-        if not self.geometric:
-            return A
-
+    def _prepare_levels(self) -> None:
+        """Geometric multigrid: PCMG's levels for a set-up on the kept matrix ``_P``
+        (:class:`mpmx.fem.multigrid.KeptLevels`: new ones for a new pattern, else only the
+        numbers redone; collective)."""
         def configure():
             with self._options(self._solver_options()):
                 self.ksp.setFromOptions()
 
-        return self.levels.operator(self.ksp, A, _pattern_key(A), self.symmetric, configure,
-                                    kept=self._P)
+        self.levels.prepare(self.ksp, self._P, self._P_key, self.symmetric, configure)
 
     @contextmanager
     def _options(self, values: dict):
@@ -275,7 +270,6 @@ class LinearSolver:
         return self._options(values)
 
     def _solve(self, A: PETSc.Mat, rhs: PETSc.Vec, x: PETSc.Vec) -> int:
-        A = self._prepare_levels(A)
         with self._factor_options():
             self.ksp.setOperators(A)
             t0 = time.perf_counter()
@@ -462,7 +456,8 @@ class LinearSolver:
             self._P_nnz = _nonzeros(A)
         if self.multigrid:
             self._attach_modes(self._P, fixed)
-        self._prepare_levels(self._P)
+        if self.geometric:  # (cg-gmg and gmg-reuse both keep _P)
+            self._prepare_levels()
         with self._factor_options():
             # built on the kept copy alone: the smoothers of GAMG's finest level keep no A
             self.ksp.setOperators(self._P, self._P)

@@ -175,16 +175,17 @@ def set_levels(pc, interpolations: list, parallel: bool, symmetric: bool = False
 
 class KeptLevels:
     """PCMG's levels (:func:`set_levels`) for the Newton matrices of one sparsity pattern (the
-    iterations of a step), on a kept copy of the fine matrix; used by
-    :class:`mpmx.fem.linear.LinearSolver` for ``cg-gmg`` and ``gmg-reuse``.
+    iterations of a step), set up on the kept matrix of :class:`mpmx.fem.linear.LinearSolver`
+    (``cg-gmg`` and ``gmg-reuse``), into which each Newton matrix of that pattern has its values
+    copied.
 
-    A matrix of a new pattern gets new levels: the interpolations (made once), a copy of the
-    matrix and the smoothers; PCMG makes the Galerkin coarse matrices P^T A P
-    (``pc_mg_galerkin both``). A later matrix of the same pattern has its values copied into
-    the kept one: PETSc then redoes only the numbers of the products and of the smoothers'
-    ILU(0) or ICC(0) factors, and the solution is a fresh set-up's, bit for bit
-    (tests/test_multigrid.py). Measured on the pressed icosphere (bench/newton_cost.py, 27,783
-    dofs, 7.0 M entries): 0.32 s of set-up per solve against 0.59 s for a whole one.
+    A new pattern (a new kept matrix) gets new levels: the interpolations (made once) and the
+    smoothers; PCMG makes the Galerkin coarse matrices P^T A P (``pc_mg_galerkin both``). A
+    later matrix of the same pattern, its values in the same kept matrix, keeps them: PETSc then
+    redoes only the numbers of the products and of the smoothers' ILU(0) or ICC(0) factors, and
+    the solution is a fresh set-up's, bit for bit (tests/test_multigrid.py). Measured on the
+    pressed icosphere (bench/newton_cost.py, 27,783 dofs, 7.0 M entries): 0.32 s of set-up per
+    solve against 0.59 s for a whole one.
 
     Why not PETSc's own reuse: PCMG sets its finest residual matrix once (at its first set-up)
     and recomputes its Galerkin products in place, so a new matrix object of the same pattern
@@ -201,42 +202,26 @@ class KeptLevels:
         self.interpolations = None  # PETSc AIJ, finest first (made at the first set-up)
         self.made = False  # whether the KSP holds levels
         self.key = None  # the pattern they were made for (None: make new ones)
-        self.fine = None  # the kept fine matrix
-        self.owned = False  # whether ``fine`` is this object's copy (else the caller's)
+        self.fine = None  # the kept matrix they were made on (the caller's)
 
-    def operator(self, ksp, A, key, symmetric: bool, configure, kept=None):
-        """The matrix to set ``ksp`` (PCMG) up and solve with: ``A``'s values in the kept fine
-        matrix of the levels of pattern ``key`` (new levels for a new pattern; ``configure()``
-        then reads the KSP's options); ``kept``: a matrix of the caller's that may serve as
-        the fine one without a copy (collective)."""
-        from petsc4py import PETSc
-
-        if self.made and self.key is not None and key == self.key:
-            if A is not self.fine:
-                A.copy(self.fine, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-            return self.fine
+    def prepare(self, ksp, fine, key, symmetric: bool, configure) -> None:
+        """Levels for setting ``ksp`` (PCMG) up on the kept matrix ``fine`` of pattern ``key``:
+        those already made when both are theirs, else new ones (``configure()`` then reads the
+        KSP's options; collective)."""
+        if self.made and key is not None and key == self.key and fine is self.fine:
+            return
         if self.made:
             ksp.reset()
         if self.interpolations is None:  # the grid's dofs, and the free bodies' past them
-            extra = A.getSize()[0] - 3 * self.hierarchy.owner[0].size
+            extra = fine.getSize()[0] - 3 * self.hierarchy.owner[0].size
             self.interpolations = self.hierarchy.petsc_interpolations(self.comm, extra)
-        pc = ksp.getPC()
-        set_levels(pc, self.interpolations, parallel=self.comm.size > 1, symmetric=symmetric)
+        set_levels(ksp.getPC(), self.interpolations, parallel=self.comm.size > 1, symmetric=symmetric)
         configure()
-        self._drop()
-        self.fine, self.owned = (A, False) if A is kept else (A.duplicate(copy=True), True)
-        self.made, self.key = True, key
-        return self.fine
-
-    def _drop(self) -> None:
-        if self.owned and self.fine is not None:
-            self.fine.destroy()
-        self.fine, self.owned = None, False
+        self.made, self.key, self.fine = True, key, fine
 
     def forget(self) -> None:
         """New levels at the next set-up (a checkpoint: a restarted run starts so)."""
-        self._drop()
-        self.key = None
+        self.key = self.fine = None
 
     def destroy(self) -> None:
         self.forget()
