@@ -76,6 +76,9 @@ def run(config: str | os.PathLike | Mapping[str, Any], *, base_dir: str | os.Pat
     from mpmx.config import load_config as _load
 
     loaded = _load(config, base_dir=base_dir)  # bad input is reported before the solver is imported
+    from mpmx.kernel_runs import kernel_threads
+
+    kernel_threads()  # a bad MPMX_THREADS is bad input too, reported before anything runs
     from mpi4py import MPI
 
     from mpmx.errors import collective_errors

@@ -93,11 +93,17 @@ def kernel_runs(groups: list[StencilGroup], grid: StructuredGrid) -> list[Kernel
 
 
 def kernel_threads(ranks: int = 1) -> int:
-    """Threads for the compiled passes: ``MPMX_THREADS`` if set, else the cores this process
-    may run on shared among the ``ranks`` of the run (mpirun on one machine), at least 1."""
+    """Threads for the compiled passes: ``MPMX_THREADS`` if set (InputError unless a whole
+    number >= 1), else the cores this process may run on shared among the ``ranks`` of the run
+    (mpirun on one machine), at least 1."""
     value = os.environ.get("MPMX_THREADS", "").strip()
     if value:
-        return max(int(value), 1)
+        if not value.isdigit() or int(value) < 1:
+            from mpmx.errors import InputError
+
+            raise InputError(f"environment variable MPMX_THREADS: expected a whole number of "
+                             f"threads, 1 or more, got {value!r}")
+        return int(value)
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux

@@ -88,3 +88,19 @@ def test_threads_give_the_one_thread_result(tmp_path, monkeypatch, plastic):
         assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * max(np.abs(b).max(), 1e-300)), name
     if plastic:
         assert 0.0 < np.mean(t1.deps_p > 0) < 1.0
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-2", "1.5"])
+def test_a_bad_thread_count_is_bad_input(tmp_path, monkeypatch, capsys, value):
+    """MPMX_THREADS that is not a whole number >= 1: exit status 2, one message naming the
+    variable, no traceback, nothing written."""
+    from conftest import write_input
+
+    from mpmx.cli import main
+
+    monkeypatch.setenv("MPMX_THREADS", value)
+    path = write_input(tmp_path)
+    assert main(["run", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "MPMX_THREADS" in err and repr(value) in err and "Traceback" not in err
+    assert not (tmp_path / "output").exists()
