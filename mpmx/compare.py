@@ -223,25 +223,28 @@ def _write_csv(path: Path, rows: list) -> None:
 
 
 # ---------------------------------------------------------------------------------------- plots
-def _save(plt, fig, ax, path: Path) -> Path:
+def _save(fig, ax, path: Path) -> Path:
     """Grid, legend and layout, then the PNG; returns its path."""
     ax.grid(True, alpha=0.3)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
+def _figure():
+    """A figure and its axes of the report's size, without pyplot (which would change the
+    caller's matplotlib backend, e.g. a notebook's)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 4.5))
+    return fig, fig.subplots()
+
+
 def _plots(report_dir: Path, res: "CompareResult", config: dict, load: dict) -> dict:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     files = {}
     rows = res.rows
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = _figure()
     if "reaction_z" in res.quantities:
         d = np.r_[0.0, np.abs(res.series("prescribed_uz"))]
         ax.plot(d, np.r_[0.0, np.abs(res.series("reaction_z_mpm"))], "o-", label="MPM (penalty contact)")
@@ -256,9 +259,9 @@ def _plots(report_dir: Path, res: "CompareResult", config: dict, load: dict) -> 
         ax.set_xlabel(f"probe ({res.probe.name}) displacement |u_z| [m]")
         ax.set_ylabel("applied weight [N]")
     ax.set_title(f"force-displacement: {Path(res.input_path).parent.name}")
-    files["force_displacement"] = _save(plt, fig, ax, report_dir / "force_displacement.png")
+    files["force_displacement"] = _save(fig, ax, report_dir / "force_displacement.png")
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = _figure()
     st = res.mpm_states[-1]
     fem = res.fem
     ax.plot(fem.sigma_zz_gauss[-1], fem.gauss_points[:, 2], "s", ms=3, mfc="none", alpha=0.5,
@@ -271,7 +274,7 @@ def _plots(report_dir: Path, res: "CompareResult", config: dict, load: dict) -> 
     ax.set_xlabel("Cauchy sigma_zz [Pa]")
     ax.set_ylabel("initial height Z [m]")
     ax.set_title(f"sigma_zz at t = {rows[-1]['time']:.3g}")
-    files["sigma_zz_vs_height"] = _save(plt, fig, ax, report_dir / "sigma_zz_vs_height.png")
+    files["sigma_zz_vs_height"] = _save(fig, ax, report_dir / "sigma_zz_vs_height.png")
     return files
 
 

@@ -97,10 +97,19 @@ def test_summary_rows_append(tmp_path):
 
 def test_gimp_tables_and_rigid_body_reaction(tmp_path):
     """mpData_<n>.csv holds one row per GIMP; rigid_body.csv the reaction per increment, which
-    equals the mean stress times the loaded area."""
+    equals the mean stress times the loaded area; the force plot leaves the caller's matplotlib
+    backend alone (a notebook's stays)."""
+    import matplotlib
+
     path = write_input(tmp_path, lambda d: (d["Output Data"].update({"csv data": "yes"}),
                                             d["Solver"].update({"number of increments": 4})))
-    res = mpmx.run(path, quiet=True)
+    backend = matplotlib.get_backend()
+    matplotlib.use("svg")
+    try:
+        res = mpmx.run(path, quiet=True)
+        assert matplotlib.get_backend() == "svg"
+    finally:
+        matplotlib.use(backend)
     out = res.output_dir
     table = np.genfromtxt(out / "mpData_4.csv", delimiter=",", names=True)
     assert len(table) == 64

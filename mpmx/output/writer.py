@@ -196,14 +196,12 @@ class OutputWriter:
     def _plot_body(self, path: Path, name: str) -> None:
         if self.model.background.comm.rank != 0 or not path.exists():
             return
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure  # not pyplot: the caller's backend is left alone
 
         t = np.genfromtxt(path, delimiter=",", names=True)
         t = np.atleast_1d(t)
-        fig, ax = plt.subplots(figsize=(5, 4))
+        fig = Figure(figsize=(5, 4))
+        ax = fig.subplots()
         u = np.sqrt(sum(t[f"displacement_{a}"] ** 2 for a in "xyz"))  # distance travelled
         moves = bool(np.any(u > 0))
         d = u if moves else t["time"]  # a fixed body (a base, a wall): against pseudo-time
@@ -219,7 +217,6 @@ class OutputWriter:
         png = path.with_suffix(".png")
         with atomic_path(png) as tmp:
             fig.savefig(tmp, format="png", dpi=120)
-        plt.close(fig)
         self.files.setdefault("rigid_body_plot", [])
         if png not in self.files["rigid_body_plot"]:
             self.files["rigid_body_plot"].append(png)
