@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpmx.assembly import StepSystem, TrialState
+from mpmx.assembly import StepSystem
+from mpmx.gimp_element import TrialState
 from mpmx.errors import StepFailure, collective
 from mpmx.log import RunLog
 from mpmx.timing import Timer

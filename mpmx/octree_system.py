@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from mpmx.assembly import TrialState, element_matrices, internal_force, material_update, volume_tangent
+from mpmx.gimp_element import TrialState, element_matrices, internal_force, material_update, volume_tangent
 from mpmx.contact.penalty import ContactCorners
 from mpmx.errors import StepFailure
 from mpmx.grid import StructuredGrid

@@ -26,7 +26,8 @@ import numpy as np
 from mpi4py import MPI
 
 from mpmx import records
-from mpmx.assembly import StepSystem, TrialState
+from mpmx.assembly import StepSystem
+from mpmx.gimp_element import TrialState
 from mpmx.contact import free_body
 from mpmx.contact.penalty import FrictionHistory, broad_phase
 from mpmx.dynamics.newmark import end_step
