@@ -132,11 +132,11 @@ class StepSystem:
 
     def _mark_blocks(self, mask: np.ndarray, anchor_node: np.ndarray, offsets: np.ndarray) -> None:
         """Mark the node pairs of stencils with ``offsets`` (s, 3) anchored at ``anchor_node``."""
-        from mpmx import compiled
+        from mpmx import compiled, pattern_compiled
 
         lin, codes = self._stencil_tables(offsets)
         if compiled.AVAILABLE:
-            compiled.mark_stencils(mask, np.asarray(anchor_node, dtype=np.int64), lin, codes, self.codes)
+            pattern_compiled.mark_stencils(mask, np.asarray(anchor_node, dtype=np.int64), lin, codes, self.codes)
             return
         anchors = np.unique(anchor_node)
         for u in range(len(offsets)):
@@ -145,7 +145,7 @@ class StepSystem:
                 mask[rows + codes[u, w]] = True
 
     def _build_pattern(self) -> None:
-        from mpmx import compiled
+        from mpmx import compiled, pattern_compiled
 
         grid, bg = self.grid, self.bg
         n_nodes = grid.num_nodes
@@ -170,7 +170,7 @@ class StepSystem:
         # local numbering: touched nodes sorted by global block
         if compiled.AVAILABLE:
             present = np.zeros(n_nodes, dtype=bool)
-            compiled.touched_nodes(mask, CODES, shift, present)
+            pattern_compiled.touched_nodes(mask, CODES, shift, present)
         else:
             keys = np.flatnonzero(mask)
             a = keys // CODES
@@ -187,8 +187,8 @@ class StepSystem:
         self.num_dofs = 3 * touched.size
         self.posmap = np.full(n_nodes * CODES, -1, dtype=np.int32)  # int32: memory per node
         if compiled.AVAILABLE:  # one pass per node, columns sorted within each row
-            self.indptr, self.indices = compiled.pattern_csr(mask, CODES, shift, self.local_block,
-                                                             self.num_blocks, self.posmap)
+            self.indptr, self.indices = pattern_compiled.pattern_csr(mask, CODES, shift, self.local_block,
+                                                                     self.num_blocks, self.posmap)
             self.nnzb = self.indices.size
         else:
             rows, cols = self.local_block[a], self.local_block[b]
@@ -236,14 +236,14 @@ class StepSystem:
         to its AIJ position (no conversion, no copy): :attr:`posmap` holds the AIJ offset of a
         block's (0, 0) entry, and entry (i, k) of a block in the row of node ``a`` is at
         posmap + i * node_stride[a] + k."""
-        from mpmx import compiled
+        from mpmx import compiled, pattern_compiled
 
         per_row = np.diff(self.indptr).astype(np.int64)  # blocks per block row
         self.node_stride = np.zeros(n_nodes, dtype=np.int64)
         touched = self.local_block >= 0
         self.node_stride[touched] = 3 * per_row[self.local_block[touched]]
         if compiled.AVAILABLE:  # pattern_csr wrote AIJ offsets already
-            self.aij_indptr, self.aij_indices = compiled.scalar_csr(self.indptr, self.indices)
+            self.aij_indptr, self.aij_indices = pattern_compiled.scalar_csr(self.indptr, self.indices)
             return
         start = self.indptr[:-1].astype(np.int64)
         row_of_block = np.repeat(np.arange(self.num_blocks), per_row)

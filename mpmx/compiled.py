@@ -8,12 +8,12 @@ to the matrix values (PETSc's AIJ layout). It follows the same formulas
 (``mpmx/materials/hencky.py``, ``mpmx/assembly.py``); ``tests/test_compiled.py`` checks that
 both give the same r and K. Only the blocks t >= 4 (u // 4) of each element matrix are
 computed: Hencky hyperelasticity with its geometric term has a symmetric tangent
-(|K - K^T| / |K| = 1e-18, also tested). The other kernels serve stage 1 (GIMP basis from the
-domains), the matrix pattern, the ghost faces, the contact corners' blocks and the
-end-of-increment update. Kernels of other domains live beside the numpy code they mirror: the
-broad phase's in :mod:`mpmx.contact.penalty`, the closest-point search in
-:mod:`mpmx.contact.bvh`, the signed distance in :mod:`mpmx.contact.features`, the octree's in
-:mod:`mpmx.octree_compiled`.
+(|K - K^T| / |K| = 1e-18, also tested). The other kernels serve the ghost faces, the
+contact corners' blocks and the end-of-increment update. Kernels of other domains live beside
+the numpy code they mirror: stage 1's (the GIMP basis from the domains) in
+:mod:`mpmx.gimp_compiled`, the matrix pattern's in :mod:`mpmx.pattern_compiled`, the broad
+phase's in :mod:`mpmx.contact.penalty`, the closest-point search in :mod:`mpmx.contact.bvh`,
+the signed distance in :mod:`mpmx.contact.features`, the octree's in :mod:`mpmx.octree_compiled`.
 
 Measured (bench/mpm_vs_fem.py, 32^3 cells, 262,144 GIMPs, first step): material + assembly
 1.78 s with numpy, 0.4-0.64 s with this kernel on a shared machine. Numba compiles every kernel
@@ -427,185 +427,6 @@ def add_corner_blocks(sel, N, K, anchor, lin, codes, posmap, stride, ncodes, dat
 
 
 @_njit
-def gimp_spans(x, l, origin, h, n, first, counts):
-    """For the GIMP domains ``x +/- l`` (N, 3): the first cell ``first`` (N, 3) and the number of
-    cells ``counts`` (N, 3) they overlap per axis, clipped to the grid of ``n`` (3,) cells of
-    edge ``h`` from ``origin`` (3,) (the rule of :func:`mpmx.gimp._axis_segments`). Returns a
-    boolean (N,): the domain reached outside the grid by more than a quarter of its half-width."""
-    N = x.shape[0]
-    snap = 1e-9
-    clipped = np.zeros(N, dtype=np.bool_)
-    for p in range(N):
-        for d in range(3):
-            o, m = origin[d], n[d]
-            lo_raw, hi_raw = x[p, d] - l[p, d], x[p, d] + l[p, d]
-            lo = min(max(lo_raw, o), o + m * h)
-            hi = min(max(hi_raw, o), o + m * h)
-            if lo > lo_raw + 0.25 * l[p, d] or hi < hi_raw - 0.25 * l[p, d]:
-                clipped[p] = True
-            f = min(max(np.int64(np.floor((lo - o) / h + snap)), 0), m - 1)
-            e = min(max(np.int64(np.ceil((hi - o) / h - snap)) - 1, 0), m - 1)
-            first[p, d] = f
-            counts[p, d] = max(e, f) - f + 1
-    return clipped
-
-
-@_njit
-def gimp_basis_spans(sel, x, l, v, first, mx, my, mz, origin, h, n, S, gradS, cell_volume, cell_gimps):
-    """The GIMP basis of the GIMPs ``sel`` that overlap (mx, my, mz) cells, straight from their
-    domains (no piece arrays): each piece (the domain cut at cell faces, clipped to the grid) is a
-    Q1 integration point at its centroid weighted by its volume fraction. Writes ``S`` (n, s),
-    ``gradS`` (n, s, 3) (x fastest over the stencil) and adds each piece's volume and a count of 1
-    to its cell in ``cell_volume``, ``cell_gimps`` (num_cells,). Returns the index into ``sel`` of
-    the first GIMP whose clipped domain is empty, or -1."""
-    sx, sy = mx + 1, my + 1
-    nx, ny = n[0], n[1]
-    g1 = np.array([-1.0, 1.0]) / h
-    lx = np.empty(mx); ly = np.empty(my); lz = np.empty(mz)
-    cx = np.empty(mx); cy = np.empty(my); cz = np.empty(mz)
-    s = sx * sy * (mz + 1)
-    for r in range(sel.shape[0]):
-        p = sel[r]
-        for k in range(s):  # the rows start empty (the arrays need not be zeroed before)
-            S[r, k] = 0.0
-            gradS[r, k, 0] = 0.0
-            gradS[r, k, 1] = 0.0
-            gradS[r, k, 2] = 0.0
-        for d in range(3):
-            cnt = mx if d == 0 else (my if d == 1 else mz)
-            L = lx if d == 0 else (ly if d == 1 else lz)
-            X = cx if d == 0 else (cy if d == 1 else cz)
-            o, m = origin[d], n[d]
-            lo = min(max(x[p, d] - l[p, d], o), o + m * h)
-            hi = min(max(x[p, d] + l[p, d], o), o + m * h)
-            for k in range(cnt):
-                c = first[p, d] + k
-                a = max(lo, o + c * h)
-                b = min(hi, o + (c + 1) * h)
-                L[k] = max(b - a, 0.0)
-                X[k] = (0.5 * (a + b) - o) / h - c  # reference coordinate of the centroid
-        domain = 0.0
-        for kz in range(mz):
-            for ky in range(my):
-                for kx in range(mx):
-                    domain += lx[kx] * ly[ky] * lz[kz]
-        if domain <= 0.0:
-            return r
-        scale = v[p] / domain
-        for kz in range(mz):
-            for ky in range(my):
-                for kx in range(mx):
-                    vol = lx[kx] * ly[ky] * lz[kz] * scale
-                    if vol <= 0.0:
-                        continue
-                    cell = first[p, 0] + kx + nx * (first[p, 1] + ky + ny * (first[p, 2] + kz))
-                    cell_volume[cell] += vol
-                    cell_gimps[cell] += 1
-                    w = vol / v[p]
-                    x0, x1, x2 = cx[kx], cy[ky], cz[kz]
-                    for a in range(8):
-                        ox, oy, oz = a & 1, (a >> 1) & 1, (a >> 2) & 1
-                        fx = x0 if ox else 1.0 - x0
-                        fy = x1 if oy else 1.0 - x1
-                        fz = x2 if oz else 1.0 - x2
-                        k = ((kz + oz) * sy + (ky + oy)) * sx + (kx + ox)
-                        S[r, k] += w * (fx * fy * fz)
-                        gradS[r, k, 0] += w * (g1[ox] * fy * fz)
-                        gradS[r, k, 1] += w * (fx * g1[oy] * fz)
-                        gradS[r, k, 2] += w * (fx * fy * g1[oz])
-    return -1
-
-
-@_njit
-def count_isolated(first, counts, n, cell_gimps):
-    """Number of GIMPs (spans ``first``, ``counts`` (N, 3)) that share none of their cells with
-    another GIMP: every cell of the span holds one GIMP in ``cell_gimps`` (num_cells,)."""
-    nx, ny = n[0], n[1]
-    isolated = 0
-    for p in range(first.shape[0]):
-        shared = False
-        for kz in range(counts[p, 2]):
-            for ky in range(counts[p, 1]):
-                for kx in range(counts[p, 0]):
-                    cell = first[p, 0] + kx + nx * (first[p, 1] + ky + ny * (first[p, 2] + kz))
-                    if cell_gimps[cell] > 1:
-                        shared = True
-        if not shared:
-            isolated += 1
-    return isolated
-
-
-@_njit
-def mark_stencils(mask, anchor, lin, codes, ncodes):
-    """Set ``mask[(anchor + lin[u]) * ncodes + codes[u, w]]`` for every node pair (u, w) of the
-    stencils at ``anchor`` (n,) (repeats of the previous anchor are skipped: sort them first)."""
-    s = lin.shape[0]
-    last = -1
-    for p in range(anchor.shape[0]):
-        a = anchor[p]
-        if a == last:
-            continue
-        last = a
-        for u in range(s):
-            row = (a + lin[u]) * ncodes
-            for w in range(s):
-                mask[row + codes[u, w]] = True
-
-
-@_njit
-def pattern_csr(mask, ncodes, shift, local_block, num_blocks, posmap):
-    """Block CSR of the node pairs in ``mask`` (num_nodes * ncodes,): node a couples node
-    a + shift[code] for each set entry a * ncodes + code. ``local_block`` (num_nodes,) numbers the
-    rows and columns. Returns indptr (num_blocks + 1,), indices (nnzb,) int32, columns sorted
-    within each row, and writes to ``posmap`` the position of each set entry's (0, 0) value in
-    the scalar (AIJ) CSR of 3x3 blocks: 9 * (first block of its row) + 3 * (its place in the row)."""
-    num_nodes = mask.shape[0] // ncodes
-    indptr = np.zeros(num_blocks + 1, dtype=np.int32)
-    for a in range(num_nodes):
-        r = local_block[a]
-        for c in range(ncodes):
-            if mask[a * ncodes + c]:
-                indptr[r + 1] += 1
-    for r in range(num_blocks):
-        indptr[r + 1] += indptr[r]
-    indices = np.empty(indptr[num_blocks], dtype=np.int32)
-    col = np.empty(ncodes, dtype=np.int64)
-    code = np.empty(ncodes, dtype=np.int64)
-    for a in range(num_nodes):
-        k = 0
-        for c in range(ncodes):
-            if mask[a * ncodes + c]:
-                col[k] = local_block[a + shift[c]]
-                code[k] = c
-                k += 1
-        for i in range(1, k):  # insertion sort by column (k <= ncodes, nearly sorted)
-            cc, kk = col[i], code[i]
-            j = i - 1
-            while j >= 0 and col[j] > cc:
-                col[j + 1] = col[j]
-                code[j + 1] = code[j]
-                j -= 1
-            col[j + 1] = cc
-            code[j + 1] = kk
-        start = indptr[local_block[a]] if k else 0
-        for i in range(k):
-            indices[start + i] = col[i]
-            posmap[a * ncodes + code[i]] = 9 * start + 3 * i
-    return indptr, indices
-
-
-@_njit
-def touched_nodes(mask, ncodes, shift, present):
-    """Mark in ``present`` (num_nodes,) the nodes of every pair set in ``mask``."""
-    num_nodes = mask.shape[0] // ncodes
-    for a in range(num_nodes):
-        for c in range(ncodes):
-            if mask[a * ncodes + c]:
-                present[a] = True
-                present[a + shift[c]] = True
-
-
-@_njit
 def move_points(x, sel, S, anchor, lin, local_block, du):
     """x[sel[p]] += sum_k S[p, k] du(node anchor[p] + lin[k]) for one stencil group; ``du`` by
     local dof (3 local_block[node] + component)."""
@@ -652,23 +473,3 @@ def scalar_blocks_matvec(anchor, lin, local_block, K, du, out):
                     out[ra + 1] += k * du[rb + 1]
                     out[ra + 2] += k * du[rb + 2]
 
-
-@_njit
-def scalar_csr(indptr, indices):
-    """PETSc's scalar CSR (AIJ) of a block CSR with 3x3 blocks: row 3 a + i holds the columns
-    3 b + (0, 1, 2) of every block column b of block row a. Returns indptr, indices (int32)."""
-    nb = indptr.shape[0] - 1
-    out_ptr = np.empty(3 * nb + 1, dtype=np.int32)
-    out_idx = np.empty(9 * indices.shape[0], dtype=np.int32)
-    out_ptr[0] = 0
-    for a in range(nb):
-        s, n = indptr[a], indptr[a + 1] - indptr[a]
-        for i in range(3):
-            base = 9 * s + 3 * n * i
-            out_ptr[3 * a + i + 1] = base + 3 * n
-            for j in range(n):
-                c = 3 * indices[s + j]
-                out_idx[base + 3 * j] = c
-                out_idx[base + 3 * j + 1] = c + 1
-                out_idx[base + 3 * j + 2] = c + 2
-    return out_ptr, out_idx

@@ -229,10 +229,10 @@ class Located:
 def locate_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarray) -> Located:
     """Stage 1 on one rank: the GIMP basis of the domains ``x +/- l`` (N, 3) of volumes ``v`` (N,),
     the GIMP volume and count per cell. Compiled straight from the domains when numba is there
-    (:func:`mpmx.compiled.gimp_basis_spans`: the same pieces without their arrays); otherwise
+    (:func:`mpmx.gimp_compiled.gimp_basis_spans`: the same pieces without their arrays); otherwise
     through :func:`split_gimps` and :func:`gimp_basis`. Raises
     :class:`~mpmx.errors.StepFailure` for a domain entirely outside the grid."""
-    from mpmx import compiled
+    from mpmx import compiled, gimp_compiled
 
     if not compiled.AVAILABLE:
         pieces = split_gimps(grid, x, l, v)
@@ -246,15 +246,15 @@ def locate_gimps(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, v: np.ndarr
     origin = np.asarray(grid.origin, dtype=float)
     first = np.empty((x.shape[0], 3), dtype=np.int64)
     counts = np.empty((x.shape[0], 3), dtype=np.int64)
-    clipped = compiled.gimp_spans(x, l, origin, float(grid.h), n, first, counts)
+    clipped = gimp_compiled.gimp_spans(x, l, origin, float(grid.h), n, first, counts)
     cell_volume = np.zeros(grid.num_cells)
     cell_gimps = np.zeros(grid.num_cells, dtype=np.int64)
     groups = []
     for (mx, my, mz), sel in _shape_groups(grid, counts, first):
         s = (mx + 1) * (my + 1) * (mz + 1)
         S, gradS = np.empty((sel.size, s)), np.empty((sel.size, s, 3))  # written whole by the kernel
-        bad = compiled.gimp_basis_spans(sel, x, l, v, first, mx, my, mz, origin, float(grid.h), n,
-                                        S, gradS, cell_volume, cell_gimps)
+        bad = gimp_compiled.gimp_basis_spans(sel, x, l, v, first, mx, my, mz, origin, float(grid.h), n,
+                                             S, gradS, cell_volume, cell_gimps)
         if bad >= 0:
             empty = np.any(np.minimum(x + l, grid.upper) <= np.maximum(x - l, grid.origin), axis=1)
             raise StepFailure(f"{max(int(empty.sum()), 1)} GIMP domain(s) lie entirely outside the "
@@ -269,10 +269,10 @@ def count_isolated(grid: StructuredGrid, located: Located, cell_gimps: np.ndarra
     GIMP count per cell ``cell_gimps``."""
     if located.pairs is not None:  # the numpy path
         return int(isolated_gimps(located.first.shape[0], located.pairs, cell_gimps).sum())
-    from mpmx import compiled
+    from mpmx import gimp_compiled
 
-    return int(compiled.count_isolated(located.first, located.counts,
-                                       np.asarray(grid.n, dtype=np.int64), cell_gimps))
+    return int(gimp_compiled.count_isolated(located.first, located.counts,
+                                            np.asarray(grid.n, dtype=np.int64), cell_gimps))
 
 
 def cell_fill_fraction(grid: StructuredGrid, pieces: Pieces) -> np.ndarray:
