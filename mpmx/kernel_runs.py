@@ -148,10 +148,43 @@ def slab_split(runs: list[KernelRun], grid: StructuredGrid) -> list[list[list[tu
     slabs = -(-int(span[axis]) // thickness)
     if slabs < 2:
         return plain
+    return _phases([(ijk[:, axis] - lo[axis]) // thickness for ijk in layers], slabs)
+
+
+def table_slab_split(passes: list[tuple[np.ndarray, np.ndarray]],
+                     layer: np.ndarray) -> list[list[list[tuple[int, np.ndarray]]]]:
+    """:func:`slab_split` for passes over stencils given as node tables (the octree's
+    :class:`mpmx.octree_system.OctreeGroup`): ``passes`` [(stencils (c, s) local nodes,
+    which (k,) the stencil of each entry of the pass, in its order)], ``layer`` (nodes, 3) the
+    integer lattice coordinates of the local nodes. A stencil belongs to the slab of its lowest
+    node layer along the axis over which the stencils spread most; the slabs are thicker than
+    the widest stencil there (on an octree a coarse leaf's stencil spans several fine layers),
+    so that no two slabs of a phase share a node. The same phases -> slabs -> [(pass index,
+    positions)]; the plain order below :data:`MIN_SPLIT_ENTRIES` entries, or when the stencils
+    are too wide for two slabs."""
+    plain = [[[(r, np.arange(which.size)) for r, (_, which) in enumerate(passes)]]]
+    if not passes or sum(which.size for _, which in passes) < MIN_SPLIT_ENTRIES:
+        return plain
+    lows = [layer[st].min(axis=1) for st, _ in passes]  # (c, 3) each
+    widths = [(layer[st].max(axis=1) - low) for (st, _), low in zip(passes, lows)]
+    every = np.concatenate(lows)
+    lo, span = every.min(axis=0), every.max(axis=0) - every.min(axis=0) + 1
+    axis = int(np.argmax(span))
+    width = int(max(int(w[:, axis].max()) if w.size else 0 for w in widths))
+    thickness = max(width + 1, -(-int(span[axis]) // (2 * SLABS_PER_PHASE)))
+    slabs = -(-int(span[axis]) // thickness)
+    if slabs < 2:
+        return plain
+    return _phases([((low[:, axis] - lo[axis]) // thickness)[which]
+                    for low, (_, which) in zip(lows, passes)], slabs)
+
+
+def _phases(slab_of: list[np.ndarray], slabs: int) -> list[list[list[tuple[int, np.ndarray]]]]:
+    """Phases -> slabs -> [(pass index, positions)] from the slab of each entry of each pass
+    (``slab_of``): each slab's entries in the pass's order, the even slabs first."""
     tasks = [[] for _ in range(slabs)]
-    for r, ijk in enumerate(layers):
-        slab = (ijk[:, axis] - lo[axis]) // thickness
-        order = np.argsort(slab, kind="stable")  # by slab, each in the run's order
+    for r, slab in enumerate(slab_of):
+        order = np.argsort(slab, kind="stable")  # by slab, each in the pass's order
         bounds = np.searchsorted(slab[order], np.arange(slabs + 1))
         for k in range(slabs):
             if bounds[k + 1] > bounds[k]:

@@ -415,10 +415,35 @@ class OctreeStepSystem:
             self._leaf_corners = LeafCorners(self.corners, self.slots, self.num_dofs, self._use_compiled)
         return self._leaf_corners
 
+    def kernel_plan(self) -> tuple[list, list, int]:
+        """Per stencil group the compiled kernel's tables (anchor, flat stencil table, lin,
+        codes, AIJ offsets, row strides), the GIMPs in slabs that threads do side by side
+        (:func:`mpmx.kernel_runs.table_slab_split`) and this rank's threads
+        (:func:`mpmx.kernel_runs.kernel_threads`); made once for the step."""
+        from mpmx.kernel_runs import kernel_threads, table_slab_split
+
+        plan = self.__dict__.get("_kernel_plan")
+        if plan is None:
+            tables = []
+            for g, posmap in zip(self.basis.groups, self.group_posmap):
+                lin = np.arange(g.s, dtype=np.int64)
+                codes = np.ascontiguousarray(np.broadcast_to(lin[None, :], (g.s, g.s)))
+                # the kernel's row index is (anchor + u) * ncodes: here the flat table position
+                table = g.stencils.ravel().astype(np.int64)
+                tables.append(((g.which * g.s).astype(np.int64), table, lin, codes, posmap,
+                               self.row_stride[table]))
+            layer = self.bg.lattice[self.bg.free[self.touched_blocks]]
+            split = table_slab_split([(g.stencils, g.which) for g in self.basis.groups], layer)
+            plan = (tables, split, kernel_threads(self.bg.comm.size))
+            self.__dict__["_kernel_plan"] = plan
+        return plan
+
     def _gimps_compiled(self, du, trial, f_int, data) -> None:
         """The GIMPs through :func:`mpmx.compiled.hencky_group` (every material plain Hencky)
-        or :func:`mpmx.plastic_kernel.principal_group`, one pass per stencil group."""
+        or :func:`mpmx.plastic_kernel.principal_group`, one pass per stencil group and slab
+        (:meth:`kernel_plan`)."""
         from mpmx.compiled import hencky_group
+        from mpmx.kernel_runs import run_split
         from mpmx.materials import Hencky
         from mpmx.plastic_kernel import material_table, principal_group
 
@@ -430,17 +455,13 @@ class OctreeStepSystem:
             lam, mu = np.ascontiguousarray(lame[:, 0]), np.ascontiguousarray(lame[:, 1])
         else:
             props, mat = material_table(self.materials), np.ascontiguousarray(st.material, dtype=np.int64)
-        for g, posmap in zip(self.basis.groups, self.group_posmap):
-            s = g.s
-            lin = np.arange(s, dtype=np.int64)
-            codes = np.ascontiguousarray(np.broadcast_to(lin[None, :], (s, s)))
-            # the kernel's row index is (anchor + u) * ncodes: here the flat table position
-            anchor = (g.which * s).astype(np.int64)
-            table = g.stencils.ravel().astype(np.int64)
-            stride = self.row_stride[table]
-            order = np.arange(g.size, dtype=np.int64)
-            common = (anchor, lin, codes, posmap, stride, s, data is not None,
-                      f_int, data if data is not None else np.zeros(0), trial.F, trial.J, trial.be, trial.sigma)
+        tables, split, threads = self.kernel_plan()
+        tangent, values = data is not None, data if data is not None else np.zeros(0)
+
+        def call(gi, order):
+            g, (anchor, table, lin, codes, posmap, stride) = self.basis.groups[gi], tables[gi]
+            common = (anchor, lin, codes, posmap, stride, g.s, tangent, f_int, values,
+                      trial.F, trial.J, trial.be, trial.sigma)
             if props is None:
                 bad = hencky_group(du, table, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu, *common,
                                    trial.Q, trial.Q, order, g.gradS[:0], none, none, none)
@@ -449,8 +470,10 @@ class OctreeStepSystem:
                                       trial.deps_p, trial.Q, trial.Q, order, g.gradS[:0], none, none, none,
                                       False, none_f, none_f, none, none_2, none_2, none_f, none_f, none_f)
             if bad >= 0:
-                raise StepFailure(f"GIMP {int(st.gid[g.gimps[bad]])} inverted (det F <= 0 or a "
+                raise StepFailure(f"GIMP {int(st.gid[g.gimps[order[bad]]])} inverted (det F <= 0 or a "
                                   "non-positive eigenvalue of b_e)")
+
+        run_split(split, call, threads)
 
     def _group_numpy(self, gi: int, sl: slice, du, trial, f_int, data) -> None:
         """Stress update, internal force and element matrices of a chunk of group ``gi``."""

@@ -104,3 +104,80 @@ def test_a_bad_thread_count_is_bad_input(tmp_path, monkeypatch, capsys, value):
     err = capsys.readouterr().err
     assert "MPMX_THREADS" in err and repr(value) in err and "Traceback" not in err
     assert not (tmp_path / "output").exists()
+
+
+# ----------------------------------------------------------------------------------- the octree
+def octree_system(materials=None):
+    """An octree of 8^3 base cells of 0.1 m, the half x < 0.4 m refined once (hanging faces at
+    x = 0.4), tiled by 14^3 straddling GIMPs split at the leaves; Hencky unless ``materials``."""
+    from mpi4py import MPI
+
+    from mpmx.materials import Hencky
+    from mpmx.octree import Octree, gimp_basis, split_to_leaves
+    from mpmx.octree_system import OctreeMesh, OctreeStepSystem, reduce_stencils
+    from mpmx.points import fill_block
+
+    tree = Octree.uniform([0.0, 0.0, 0.0], [8, 8, 8], 0.1, 1)
+    tree = tree.refine(tree.centres()[:, 0] < 0.4).balance()
+    mesh = OctreeMesh(tree, MPI.COMM_SELF)
+    st = fill_block([0.0, 0.0, 0.0], [0.8, 0.8, 0.8], 0.8 / 7, 2)
+    st = split_to_leaves(tree, st, st.size)
+    st.be[:] = np.diag([1.01, 0.99, 1.02])  # a prestress
+    nodes, S, G, _, _ = gimp_basis(tree, mesh.conn, st.x, st.l, pieces=True)
+    return OctreeStepSystem(st, materials or [Hencky(E=1e6, nu=0.3)], mesh, reduce_stencils(mesh, nodes, S, G),
+                            None, None, [], compiled=True)
+
+
+def test_octree_slabs_share_the_gimps_without_overlap():
+    """Each GIMP of each stencil group once, and no free node in two slabs of a phase (coarse
+    leaves' stencils span several fine layers; the slabs are thicker)."""
+    system = octree_system()
+    groups = system.basis.groups
+    split = system.kernel_plan()[1]
+    assert len(split) == 2 and len(split[0]) >= 2  # really shared
+    seen = [np.zeros(g.size, dtype=int) for g in groups]
+    for phase in split:
+        owner = {}
+        for k, tasks in enumerate(phase):
+            for gi, positions in tasks:
+                seen[gi][positions] += 1
+                assert np.all(np.diff(positions) > 0)
+                for node in np.unique(groups[gi].stencils[groups[gi].which[positions]]):
+                    assert owner.setdefault(int(node), k) == k, "two slabs of a phase share a node"
+    assert all(np.all(s == 1) for s in seen)
+
+
+@pytest.mark.parametrize("plastic", [False, True])
+def test_octree_threads_give_the_one_thread_result(monkeypatch, plastic):
+    """On the octree (Hencky, and von Mises through the plastic kernel): r, K and the trial
+    state the same bits on 1 and 3 threads, the plain order's to round-off."""
+    from mpmx.materials import VonMises
+
+    system = octree_system()
+    du = 2e-3 * np.random.default_rng(4).normal(size=system.num_dofs)
+    if plastic:  # about half of the GIMPs yield
+        t = system.evaluate(du, tangent=False)[4]
+        tau = t.sigma * t.J[:, None, None]
+        dev = tau - np.trace(tau, axis1=1, axis2=2)[:, None, None] / 3.0 * np.eye(3)
+        q = np.sqrt(1.5 * np.sum(dev ** 2, axis=(1, 2)))
+        system = octree_system([VonMises(E=1e6, nu=0.3, yield_stress=float(np.median(q)))])
+    results = []
+    for threads, plain in (("1", False), ("3", False), ("1", True)):
+        monkeypatch.setenv("MPMX_THREADS", threads)
+        monkeypatch.setattr(kernel_runs, "MIN_SPLIT_ENTRIES", 10**9 if plain else 1024)
+        system.__dict__.pop("_kernel_plan", None)
+        system.eig_hint = None
+        r, _, _, K, trial, _ = system.evaluate(du)
+        results.append((r, to_scipy(K), trial))
+        assert system.kernel_plan()[2] == int(threads) and (len(system.kernel_plan()[1]) == 1) == plain
+    (r1, K1, t1), (r3, K3, t3), (rp, Kp, tp) = results
+    names = ("F", "J", "be", "sigma", "deps_p")
+    assert np.array_equal(r1, r3) and np.array_equal(K1.data, K3.data)
+    assert all(np.array_equal(getattr(t1, name), getattr(t3, name)) for name in names)
+    assert np.linalg.norm(r1 - rp) <= 1e-13 * np.linalg.norm(rp)
+    assert abs(K1 - Kp).max() <= 1e-13 * abs(Kp).max()
+    for name in names:
+        a, b = getattr(t1, name), getattr(tp, name)
+        assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * max(np.abs(b).max(), 1e-300)), name
+    if plastic:
+        assert 0.2 < np.mean(t1.deps_p > 0) < 0.8
