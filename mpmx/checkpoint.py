@@ -41,8 +41,9 @@ def fingerprint(config: dict) -> str:
 
 
 def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, history: list,
-                     writer) -> Path:
-    """Write ``out_dir/checkpoint_<increment>`` (collective)."""
+                     writer, solver=None) -> Path:
+    """Write ``out_dir/checkpoint_<increment>`` (collective); with the linear ``solver``'s
+    state (:meth:`mpmx.fem.LinearSolver.state_dict`)."""
     comm = model.background.comm
     final = Path(out_dir) / f"checkpoint_{increment}"
     tmp = Path(out_dir) / f".checkpoint_{increment}.tmp"
@@ -85,6 +86,7 @@ def write_checkpoint(out_dir: Path, model, increment: int, t: float, dt: float, 
                         [np.asarray(getattr(b.motion, k)).tolist() for k in BODY_RATES]}
                        for b in model.bodies],
             "writer": writer.state_dict(),
+            "solver": None if solver is None else solver.state_dict(),
         }
         (tmp / "meta.json").write_text(json.dumps(meta))
         if final.exists():

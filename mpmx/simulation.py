@@ -368,6 +368,8 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
         history = meta["history"]
         stepper = Stepper(model, solver, log, setup_step, meta["time"], meta["dt"], meta["increment"])
         writer.restore(meta["writer"])
+        solver.restore(meta.get("solver"))
+        log_solver_notes(solver, log)
         table.restore(stepper.increment)
         log.line(f"restarting from {restart}: increment {stepper.increment}, time {stepper.t:.5e}")
     else:  # the initial state, as the tutorial's first block
@@ -401,7 +403,7 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
                                    contact=res.contact)
         res.du.destroy()
         if checkpoint_every and increment % checkpoint_every == 0 and not stepper.done:
-            write_checkpoint(out_dir, model, increment, t, stepper.dt, history, writer)
+            write_checkpoint(out_dir, model, increment, t, stepper.dt, history, writer, solver)
             solver.forget()  # a restart from here starts without a kept factorisation
 
     solver.release()  # the factorisation: the largest memory of the run

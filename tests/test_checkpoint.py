@@ -104,3 +104,39 @@ def test_restart_with_stages_and_friction_is_bit_for_bit(tmp_path):
     assert np.array_equal(again.state.x, full.state.x)
     assert np.array_equal(again.increments[-1].body_forces, full.increments[-1].body_forces)
     assert [h.errors for h in again.increments] == [h.errors for h in full.increments]
+
+
+def test_restart_goes_on_with_the_solver_the_run_switched_to(tmp_path, monkeypatch):
+    """CG with AMG that meets an indefinite matrix switches to GMRES for the rest of the run
+    (the pressed icosphere's 19th Newton matrix); the checkpoints after the switch keep it, so
+    that the restarted run is the uninterrupted one bit for bit (it went on with CG before)."""
+    from petsc4py import PETSc
+
+    from mpmx.fem.linear import LinearSolver
+
+    def edit(d):
+        checkpointed(d)
+        d["Solver"]["linear solver"] = "cg-gamg"
+        d["Output Data"].update({"vtu data": "no", "vtk data": "no"})
+    path = write_input(tmp_path / "a", edit)
+    solve, calls = LinearSolver._solve, []
+
+    def indefinite_once(self, A, rhs, x):  # the 8th solve (increment 3) "meets" an indefinite matrix
+        calls.append(self.ksp.getType())
+        if len(calls) == 8:
+            return PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_MAT
+        return solve(self, A, rhs, x)
+    monkeypatch.setattr(LinearSolver, "_solve", indefinite_once)
+    full = mpmx.run(path, quiet=True)
+    monkeypatch.undo()
+    assert calls[7] == "cg" and calls[8] == "gmres" and calls[-1] == "gmres"
+    assert full.solver["kind"] == "cg-gamg"
+    meta = json.loads((full.output_dir / "checkpoint_10" / "meta.json").read_text())
+    assert meta["solver"] == {"kind": "cg-gamg", "symmetric": False, "fallback": None}
+
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    truncate_to(tmp_path / "b" / "output", 10)
+    again = mpmx.run(tmp_path / "b" / "input_data.json", quiet=True,
+                     restart=tmp_path / "b" / "output" / "checkpoint_10")
+    assert [h.errors for h in again.increments] == [h.errors for h in full.increments]
+    assert again.summary == full.summary

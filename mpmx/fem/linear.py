@@ -367,6 +367,27 @@ class LinearSolver(KeptPreconditioner):
                 vecs.append(v)
         A.setNearNullSpace(PETSc.NullSpace().create(vectors=vecs, comm=A.getComm()))
 
+    def state_dict(self) -> dict:
+        """What a checkpoint keeps of the solver (:meth:`restore`): the kind it runs with now
+        and whether it still takes CG, which the switches of a run may have changed (CG that
+        met an indefinite matrix: GMRES; ``auto``'s failed iterative solve: the direct
+        solver), so that a restart goes on with the solver of the uninterrupted run."""
+        return {"kind": self.kind, "symmetric": bool(self.symmetric), "fallback": self.fallback}
+
+    def restore(self, state: dict | None) -> None:
+        """Take up the solver of :meth:`state_dict` (a restart; None: a checkpoint of a version
+        without it, the solver as configured)."""
+        if not state or (state["kind"], state["symmetric"], state["fallback"]) == (
+                self.kind, self.symmetric, self.fallback):
+            return
+        stats = self.stats
+        self.release()
+        self.symmetric, self.fallback = state["symmetric"], state["fallback"]
+        self._configure(state["kind"])
+        self.stats = stats
+        self.notes.append(f"linear solver: {state['kind']}"
+                          + ("" if state["symmetric"] else " (GMRES)") + ", as at the checkpoint")
+
     def forget(self) -> None:
         """Drop the kept preconditioner (the next solve makes a new one, analysis included), as
         a run restarted from a checkpoint starts: called where a checkpoint is written, so that
