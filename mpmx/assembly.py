@@ -285,14 +285,10 @@ class StepSystem:
 
     def matrix(self, data: np.ndarray):
         """This rank's local PETSc matrix: AIJ with block size 3 on the values ``data``
-        (nnzb * 9,) in place (PETSc keeps a reference; no copy)."""
-        from petsc4py import PETSc
+        (nnzb * 9,) in place (:func:`mpmx.fem.distributed.block_matrix`)."""
+        from mpmx.fem.distributed import block_matrix
 
-        A = PETSc.Mat().createAIJWithArrays((self.num_dofs, self.num_dofs),
-                                            (self.aij_indptr, self.aij_indices, data), bsize=3,
-                                            comm=PETSc.COMM_SELF)
-        A.assemble()
-        return A
+        return block_matrix(self.aij_indptr, self.aij_indices, data)
 
     # ------------------------------------------------------------------ residual and tangent
     def evaluate(self, du: np.ndarray, tangent: bool = True):

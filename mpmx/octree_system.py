@@ -348,13 +348,9 @@ class OctreeStepSystem:
 
     def matrix(self, data: np.ndarray):
         """The PETSc AIJ matrix (block size 3) on the values ``data`` (nnzb * 9,)."""
-        from petsc4py import PETSc
+        from mpmx.fem.distributed import block_matrix
 
-        A = PETSc.Mat().createAIJWithArrays((self.num_dofs, self.num_dofs),
-                                            (self.aij_indptr, self.aij_indices, data), bsize=3,
-                                            comm=PETSc.COMM_SELF)
-        A.assemble()
-        return A
+        return block_matrix(self.aij_indptr, self.aij_indices, data)
 
     # ------------------------------------------------------------------ evaluation
     @property

@@ -183,3 +183,28 @@ def test_mumps_reports_null_pivots_and_leaves_petsc_options_alone():
         solver.solve(A, rhs, np.zeros(0, dtype=np.int64))
     assert solver.null_pivots() == 1
     assert PETSc.Options().getAll() == before
+
+
+@pytest.mark.parametrize("octree", [False, True])
+def test_gamg_gets_the_rigid_body_modes_in_serial_too(tmp_path, monkeypatch, octree):
+    """The serial Newton matrix has block size 3 (petsc4py's createAIJWithArrays drops its
+    bsize on one process), so that GAMG is given the six rigid-body modes as its near-null
+    space in serial as under mpirun (it had none in serial before: 274 CG iterations against
+    206 on the 20^3 cube of bench/parallel_scaling.py)."""
+    from mpmx.fem import linear
+
+    seen = []
+    attach = linear.LinearSolver._attach_modes
+
+    def spy(self, A, fixed):
+        attach(self, A, fixed)
+        space = A.getNearNullSpace()
+        seen.append((A.getBlockSize(), 0 if space is None or not space.handle else len(space.getVecs())))
+    monkeypatch.setattr(linear.LinearSolver, "_attach_modes", spy)
+
+    def edit(d):
+        d["Solver"].update({"linear solver": "cg-gamg", "number of increments": 2})
+        if octree:
+            d["Mesh"]["adaptivity"] = "uniform"
+    mpmx.run(write_input(tmp_path, edit), quiet=True)
+    assert seen and all(s == (3, 6) for s in seen), seen

@@ -15,6 +15,19 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 
+def block_matrix(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray) -> PETSc.Mat:
+    """A rank's local matrix: sequential AIJ on the scalar CSR ``indptr``, ``indices`` and the
+    values ``data`` in place (PETSc keeps a reference; no copy), with block size 3 (one block
+    per node: GAMG's rigid-body near-null space needs it). petsc4py 3.18's
+    ``createAIJWithArrays`` ignores its ``bsize`` on one process, so the block size is set after:
+    the serial Newton matrices had block size 1 and GAMG no near-null space."""
+    n = int(indptr.size) - 1
+    A = PETSc.Mat().createAIJWithArrays((n, n), (indptr, indices, data), comm=PETSc.COMM_SELF)
+    A.setBlockSize(3)
+    A.assemble()
+    return A
+
+
 def to_scipy(A: PETSc.Mat) -> sp.csr_matrix:
     """A serial PETSc matrix as scipy CSR (for checks)."""
     indptr, indices, data = A.convert("aij").getValuesCSR()
