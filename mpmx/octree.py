@@ -360,7 +360,8 @@ def clipped_boxes(tree: Octree, x: np.ndarray, l: np.ndarray,
                   compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The GIMP boxes ``x +/- l`` (N, 3) clipped to the domain (centres, half-widths: the basis
     is spread over what remains, as in mpmx.gimp) and the (N, 8) leaves of their corners
-    (pulled in by 1e-9, corner c at offset (c & 1, c >> 1 & 1, c >> 2 & 1)); ValueError when a
+    (pulled in by ``CORNER_PULL`` h of :mod:`mpmx.octree_compiled`, corner c at offset (c & 1,
+    c >> 1 & 1, c >> 2 & 1)); ValueError when a
     box lies outside the octree. ``compiled`` (default: when numba is there): the corners are
     located by :func:`mpmx.octree_compiled.locate_corners`."""
     from mpmx import octree_compiled
@@ -374,7 +375,8 @@ def clipped_boxes(tree: Octree, x: np.ndarray, l: np.ndarray,
         octree_compiled.locate_corners(x, l, tree.origin, float(tree.h), tree.n, tree.max_level, sorted_keys,
                                        order, present, tree.anchors, tree.levels, leaf)
     else:
-        pts = x[:, None, :] + l[:, None, :] * ((2.0 * CORNERS[None] - 1.0) * (1.0 - 1e-9))
+        reach = np.maximum(l - octree_compiled.CORNER_PULL * tree.h, 0.0)
+        pts = x[:, None, :] + reach[:, None, :] * (2.0 * CORNERS[None] - 1.0)
         leaf = tree.locate(pts.reshape(-1, 3), compiled=False).reshape(x.shape[0], 8)
     if np.any(leaf < 0) or np.any(l <= 0.0):
         bad = np.any(leaf < 0, axis=1) | np.any(l <= 0.0, axis=1)
@@ -417,7 +419,8 @@ def gimp_basis(tree: Octree, conn: np.ndarray, x: np.ndarray, l: np.ndarray, pie
     leaf_hi = leaf_lo + tree.sizes()[leaf][..., None]
     cut = np.full((n, 3), np.nan)
     for faces in (leaf_lo, leaf_hi):
-        inside = (faces > lo[:, None, :] + 1e-9 * h) & (faces < hi[:, None, :] - 1e-9 * h)
+        tol = octree_compiled.FACE_TOLERANCE * h
+        inside = (faces > lo[:, None, :] + tol) & (faces < hi[:, None, :] - tol)
         cand = np.where(inside, faces, np.nan)
         cut = np.where(np.isnan(cut), np.nanmax(np.where(np.isnan(cand), -np.inf, cand), axis=1), cut)
         cut[np.isinf(cut)] = np.nan

@@ -13,6 +13,15 @@ import numpy as np
 
 from mpmx.compiled import AVAILABLE, _njit  # noqa: F401 (AVAILABLE: re-exported)
 
+#: a leaf face within FACE_TOLERANCE h (h: the finest leaf size) of a GIMP box's face does not
+#: cut the box (:func:`_gimp_pieces`) ...
+FACE_TOLERANCE = 1e-9
+#: ... so the box's corners are located this far inside it (more than FACE_TOLERANCE h): the
+#: piece of an uncut axis is then in the leaf that holds the box, never in the neighbour that a
+#: face within the tolerance separates off (where its basis was extrapolated: cells filled
+#: 0.27 to 2.1 times, and a wrong equilibrium, when GIMP faces sat 1e-10 h past leaf faces)
+CORNER_PULL = 2e-9
+
 
 @_njit
 def _gimp_pieces(x, l, leaf, leaf_lo, leaf_size, conn, h, bounds, nodes, S, G, piece_leaf, piece_w,
@@ -29,7 +38,7 @@ def _gimp_pieces(x, l, leaf, leaf_lo, leaf_size, conn, h, bounds, nodes, S, G, p
         for c in range(8):
             e = leaf[c]
             for face in (leaf_lo[e, d], leaf_lo[e, d] + leaf_size[e]):
-                if face > lo + 1e-9 * h and face < hi - 1e-9 * h and face > cut:
+                if face > lo + FACE_TOLERANCE * h and face < hi - FACE_TOLERANCE * h and face > cut:
                     cut = face
         bounds[d, 0] = lo
         bounds[d, 1] = cut if cut > -np.inf else hi
@@ -222,15 +231,16 @@ def locate_cells(points, n, max_level, sorted_keys, order, present, anchors, lev
 @_njit
 def locate_corners(x, l, origin, h, n, max_level, sorted_keys, order, present, anchors, levels, out):
     """:func:`locate_cells` of the 8 corners of each box ``x`` +/- ``l`` (N, 3) pulled in by
-    1e-9 (corner c at offset (c & 1, c >> 1 & 1, c >> 2 & 1)), into ``out`` (N, 8); the
-    arithmetic of :func:`mpmx.octree.clipped_boxes` and :meth:`mpmx.octree.Octree.locate`."""
-    pull = 1.0 - 1e-9
+    ``CORNER_PULL`` h (corner c at offset (c & 1, c >> 1 & 1, c >> 2 & 1)), into ``out`` (N, 8);
+    the arithmetic of :func:`mpmx.octree.clipped_boxes` and :meth:`mpmx.octree.Octree.locate`."""
+    pull = CORNER_PULL * h
     cells = np.empty((8 * x.shape[0], 3), dtype=np.int64)
     for q in range(x.shape[0]):
         for c in range(8):
             for d in range(3):
-                f = (2.0 * ((c >> d) & 1) - 1.0) * pull
-                cells[8 * q + c, d] = np.int64(np.floor((x[q, d] + l[q, d] * f - origin[d]) / h))
+                f = 2.0 * ((c >> d) & 1) - 1.0
+                reach = max(l[q, d] - pull, 0.0)
+                cells[8 * q + c, d] = np.int64(np.floor((x[q, d] + reach * f - origin[d]) / h))
     locate_cells(cells, n, max_level, sorted_keys, order, present, anchors, levels, out.reshape(-1))
 
 

@@ -401,3 +401,32 @@ def test_compiled_corner_weights_match_numpy_twin(setup):
     assert np.array_equal(a.cell, b.cell) and np.array_equal(a.nodes, b.nodes) and np.array_equal(a.N, b.N)
     hanging = np.setdiff1d(np.arange(len(mesh.lattice)), mesh.free)
     assert a.size > 50 and np.isin(mesh.conn[a.cell], hanging).any(axis=1).sum() > 10  # through hanging nodes
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+@pytest.mark.parametrize("past", [0.0, 3e-10, 8e-10, -8e-10])
+def test_a_box_within_the_face_tolerance_of_a_leaf_face_keeps_its_leaf(compiled, past):
+    """A GIMP box whose face lies within the face tolerance (1e-9 h) past a leaf face is not
+    cut there, and its one piece is in the leaf that holds it: its basis is that of the box
+    that just touches the face, to the offset. (Its corners were located only 1e-9 of the
+    half-width inside, so a face 2.5e-10 h to 1e-9 h past a leaf face put the whole box in the
+    neighbour leaf with an extrapolated basis: cells filled 0.27 to 2.1 times after a
+    compression with 1e-9 m of lateral noise, and a wrong equilibrium, 1.6 % off.)"""
+    tree = Octree.uniform([0.0, 0.0, 0.0], [4, 4, 4], 0.1, 0)
+    mesh = OctreeMesh(tree, MPI.COMM_SELF)
+    h = tree.h
+    touching = np.array([[0.2 + 0.025, 0.15, 0.15]])  # [0.2, 0.25] x ...: its lower face on x = 0.2
+    l = np.full((1, 3), 0.025)
+    shifted = touching - np.array([[past * h, 0.0, 0.0]])
+    (n0, S0, G0, leaf0, w0), (n1, S1, G1, leaf1, w1) = (
+        gimp_basis(tree, mesh.conn, x, l, pieces=True, compiled=compiled) for x in (touching, shifted))
+    assert w1[0].max() == pytest.approx(1.0) and leaf1[0, np.argmax(w1[0])] == leaf0[0, np.argmax(w0[0])]
+
+    def by_node(n, S):
+        out = {}
+        for node, s in zip(n[0], S[0]):
+            out[int(node)] = out.get(int(node), 0.0) + s
+        return {k: v for k, v in out.items() if v != 0.0}
+    a, b = by_node(n0, S0), by_node(n1, S1)
+    assert a.keys() == b.keys()
+    assert max(abs(a[k] - b[k]) for k in a) < 1e-8
