@@ -140,15 +140,7 @@ def slab_split(runs: list[KernelRun], grid: StructuredGrid) -> list[list[list[tu
         node = np.where(e >= 0, run.group.anchor_node[np.maximum(e, 0)],
                         run.guest_anchor[np.maximum(-1 - e, 0)] if run.guest_anchor.size else 0)
         layers.append(grid.node_ijk(node))
-    every = np.concatenate(layers)
-    lo, span = every.min(axis=0), every.max(axis=0) - every.min(axis=0) + 1
-    axis = int(np.argmax(span))
-    width = max(int(run.group.shape[axis]) for run in runs)
-    thickness = max(width + 1, -(-int(span[axis]) // (2 * SLABS_PER_PHASE)))
-    slabs = -(-int(span[axis]) // thickness)
-    if slabs < 2:
-        return plain
-    return _phases([(ijk[:, axis] - lo[axis]) // thickness for ijk in layers], slabs)
+    return _cut(layers, lambda axis: max(int(run.group.shape[axis]) for run in runs)) or plain
 
 
 def table_slab_split(passes: list[tuple[np.ndarray, np.ndarray]],
@@ -165,18 +157,25 @@ def table_slab_split(passes: list[tuple[np.ndarray, np.ndarray]],
     plain = [[[(r, np.arange(which.size)) for r, (_, which) in enumerate(passes)]]]
     if not passes or sum(which.size for _, which in passes) < MIN_SPLIT_ENTRIES:
         return plain
-    lows = [layer[st].min(axis=1) for st, _ in passes]  # (c, 3) each
-    widths = [(layer[st].max(axis=1) - low) for (st, _), low in zip(passes, lows)]
+    lows = [layer[st].min(axis=1) for st, _ in passes]  # (c, 3) each stencil's lowest layer
+    widths = [layer[st].max(axis=1) - low for (st, _), low in zip(passes, lows)]
+    return _cut([low[which] for low, (_, which) in zip(lows, passes)],
+                lambda axis: max(int(w[:, axis].max()) if w.size else 0 for w in widths)) or plain
+
+
+def _cut(lows: list[np.ndarray], width_of) -> list[list[list[tuple[int, np.ndarray]]]] | None:
+    """The phases of :func:`slab_split` and :func:`table_slab_split` from the lowest node
+    layer (k, 3) of each entry's stencil, pass by pass (``lows``), and ``width_of(axis)``: the
+    widest stencil along ``axis`` in cells. Slabs along the axis over which the entries spread
+    most, thicker than the widest stencil; None when that leaves fewer than two."""
     every = np.concatenate(lows)
     lo, span = every.min(axis=0), every.max(axis=0) - every.min(axis=0) + 1
     axis = int(np.argmax(span))
-    width = int(max(int(w[:, axis].max()) if w.size else 0 for w in widths))
-    thickness = max(width + 1, -(-int(span[axis]) // (2 * SLABS_PER_PHASE)))
+    thickness = max(width_of(axis) + 1, -(-int(span[axis]) // (2 * SLABS_PER_PHASE)))
     slabs = -(-int(span[axis]) // thickness)
     if slabs < 2:
-        return plain
-    return _phases([((low[:, axis] - lo[axis]) // thickness)[which]
-                    for low, (_, which) in zip(lows, passes)], slabs)
+        return None
+    return _phases([(low[:, axis] - lo[axis]) // thickness for low in lows], slabs)
 
 
 def _phases(slab_of: list[np.ndarray], slabs: int) -> list[list[list[tuple[int, np.ndarray]]]]:

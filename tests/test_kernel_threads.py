@@ -31,6 +31,22 @@ def straddling_model(tmp_path):
     return deformed_model(tmp_path, edit)
 
 
+def assert_threads_agree(results):
+    """``results``: (r, K, trial) on 1 thread, 3 threads and in the plain order: the threads'
+    the same bits, the plain order's to round-off (the sums run in another order). Returns the
+    1-thread trial state."""
+    (r1, K1, t1), (r3, K3, t3), (rp, Kp, tp) = results
+    names = ("F", "J", "be", "sigma", "deps_p")
+    assert np.array_equal(r1, r3) and np.array_equal(K1.data, K3.data)  # the same bits
+    assert all(np.array_equal(getattr(t1, name), getattr(t3, name)) for name in names)
+    assert np.linalg.norm(r1 - rp) <= 1e-13 * np.linalg.norm(rp)  # the plain order: round-off
+    assert abs(K1 - Kp).max() <= 1e-13 * abs(Kp).max()
+    for name in names:
+        a, b = getattr(t1, name), getattr(tp, name)
+        assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * max(np.abs(b).max(), 1e-300)), name
+    return t1
+
+
 def test_slabs_share_the_entries_without_overlap(tmp_path):
     system = setup_step(straddling_model(tmp_path), 1.0, 1.0, RunLog(quiet=True)).system
     runs = system.kernel_runs
@@ -77,15 +93,7 @@ def test_threads_give_the_one_thread_result(tmp_path, monkeypatch, plastic):
         r, _, _, K, trial, _ = system.evaluate(du)
         results.append((r, to_scipy(K), trial))
         assert system.kernel_plan()[3] == int(threads) and (len(system.kernel_plan()[2]) == 1) == plain
-    (r1, K1, t1), (r3, K3, t3), (rp, Kp, tp) = results
-    names = ("F", "J", "be", "sigma", "deps_p")
-    assert np.array_equal(r1, r3) and np.array_equal(K1.data, K3.data)  # the same bits
-    assert all(np.array_equal(getattr(t1, name), getattr(t3, name)) for name in names)
-    assert np.linalg.norm(r1 - rp) <= 1e-13 * np.linalg.norm(rp)  # the plain order: round-off
-    assert abs(K1 - Kp).max() <= 1e-13 * abs(Kp).max()
-    for name in names:
-        a, b = getattr(t1, name), getattr(tp, name)
-        assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * max(np.abs(b).max(), 1e-300)), name
+    t1 = assert_threads_agree(results)
     if plastic:
         assert 0.0 < np.mean(t1.deps_p > 0) < 1.0
 
@@ -170,14 +178,6 @@ def test_octree_threads_give_the_one_thread_result(monkeypatch, plastic):
         r, _, _, K, trial, _ = system.evaluate(du)
         results.append((r, to_scipy(K), trial))
         assert system.kernel_plan()[2] == int(threads) and (len(system.kernel_plan()[1]) == 1) == plain
-    (r1, K1, t1), (r3, K3, t3), (rp, Kp, tp) = results
-    names = ("F", "J", "be", "sigma", "deps_p")
-    assert np.array_equal(r1, r3) and np.array_equal(K1.data, K3.data)
-    assert all(np.array_equal(getattr(t1, name), getattr(t3, name)) for name in names)
-    assert np.linalg.norm(r1 - rp) <= 1e-13 * np.linalg.norm(rp)
-    assert abs(K1 - Kp).max() <= 1e-13 * abs(Kp).max()
-    for name in names:
-        a, b = getattr(t1, name), getattr(tp, name)
-        assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * max(np.abs(b).max(), 1e-300)), name
+    t1 = assert_threads_agree(results)
     if plastic:
         assert 0.2 < np.mean(t1.deps_p > 0) < 0.8
