@@ -21,7 +21,7 @@ small: :func:`mpmx.model.build_model` calls
 :func:`mpmx.simulation.locate_points` call :func:`setup_octree_step` and
 :func:`locate_on_leaves`, :func:`mpmx.simulation.migrate` asks
 :meth:`OctreeBackground.gimp_owner`, and the writer calls :func:`leaf_fill` and
-:func:`write_leaves`.
+:func:`mpmx.output.vtk.write_octree_leaves`.
 """
 from __future__ import annotations
 
@@ -104,7 +104,7 @@ class OctreeBackground:
         return self.mesh.block_node
 
     def structured_mesh(self):
-        return None  # the leaves are written by write_leaves
+        return None  # the leaves are written by mpmx.output.vtk.write_octree_leaves
 
 
 # ---------------------------------------------------------------------------------------- config
@@ -496,20 +496,3 @@ def restore_leaves(model, levels: np.ndarray, anchors: np.ndarray, next_gid: int
     model.background.use(run.mesh)
     run.next_gid = next_gid
     run.history = [tuple(int(v) for v in row) for row in np.asarray(history).reshape(-1, 3)]
-
-
-# ---------------------------------------------------------------------------------------- output
-def write_leaves(path, model, du, fill: np.ndarray) -> None:
-    """``Octree_<n>.vtu``: the current leaves (hexahedra) with cell fields ``Sim active``
-    (1 where GIMPs are), ``fill fraction`` (``fill`` (m,), :func:`leaf_fill`), ``level``
-    (0 = base cells) and ``cell size`` [m], and the nodal ``displacement`` of the converged
-    increment (T du_hat, ``du`` the global free dofs; zero at n = 0). Rank 0 writes it."""
-    from mpmx.output.vtk import write_background_mesh
-
-    mesh = model.octree.mesh
-    tree = mesh.tree
-    nodal = np.zeros((len(mesh.lattice), 3)) if du is None else mesh.T @ np.asarray(du).reshape(-1, 3)
-    write_background_mesh(path, tree.node_coordinates(mesh.lattice), mesh.conn,
-                          cell_data={"Sim active": (fill > 0.0).astype(np.int32), "fill fraction": fill,
-                                     "level": tree.levels.astype(np.int32), "cell size": tree.sizes()},
-                          point_data={"displacement": nodal})

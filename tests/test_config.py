@@ -12,7 +12,8 @@ import pytest
 from mpmx.config import load_config, resolve_file
 from mpmx.config import loader
 from mpmx.config.input_page import schema_markdown
-from mpmx.config.schema import SCHEMA, Key, Ref
+from mpmx.config.key_types import Key, Ref
+from mpmx.config.schema import SCHEMA
 from mpmx.errors import InputError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from mpmx.config import load_config
-from mpmx.fem.reference import piola_and_tangent, solve_reference
+from mpmx.fem.reference import solve_reference
+from mpmx.fem.twin_quadrature import piola_and_tangent
 from mpmx.materials import Hencky, NeoHookean, hencky_update, neohookean_update
 
 from conftest import ROOT, TUTORIAL

@@ -52,7 +52,7 @@ def keys() -> list[KeyInfo]:
 
 
 def _walk(path: str, key: Any, out: list[KeyInfo]) -> None:
-    from mpmx.config.schema import REQUIRED, Ref, describe_type
+    from mpmx.config.key_types import REQUIRED, Ref, describe_type
 
     default = key.default
     if default is REQUIRED:

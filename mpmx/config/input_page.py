@@ -8,7 +8,8 @@ model of :mod:`mpmx.resources`::
 """
 from __future__ import annotations
 
-from mpmx.config.schema import CROSS_CHECKS, SCHEMA, Key, Ref, _fmt
+from mpmx.config.key_types import Key, Ref, _fmt
+from mpmx.config.schema import CROSS_CHECKS, SCHEMA
 
 
 def _default_md(key: Key) -> str:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Mapping
 from mpmx.errors import InputError
 
 if TYPE_CHECKING:
-    from mpmx.config.schema import Key
+    from mpmx.config.key_types import Key
 
 # mpmx.config.schema is imported inside the functions, not here: mpmx.config imports this
 # module, and a schema already imported would make `python -m mpmx.config.schema` warn.
@@ -76,7 +76,8 @@ def _validate(data: dict[str, Any], folder: Path) -> dict[str, Any]:
     from mpmx.config.checks import (_check_bodies_and_stages, _check_gimp_spacing,
                                     _check_gimps_inside_mesh, _check_layer_count,
                                     _check_layer_models, _check_mesh_cells, _check_octree)
-    from mpmx.config.schema import SCHEMA, Key
+    from mpmx.config.key_types import Key
+    from mpmx.config.schema import SCHEMA
 
     errors: list[str] = []
     derived: list[str] = []
@@ -264,7 +265,7 @@ def _check(value: Any, key: Key, where: str, errors: list[str]) -> Any:
 
 def _check_scalar(value: Any, key: Key) -> Any:
     """Normalise a number, integer or string; ValueError with the message when bad."""
-    from mpmx.config.schema import describe_type
+    from mpmx.config.key_types import describe_type
 
     bad = ValueError(f"expected {describe_type(key)}, got {_show(value)}")
     if key.kind in ("number", "integer"):
@@ -344,7 +345,7 @@ def _resolve_refs(node: Any, root: dict[str, Any], derived: list[str] | None = N
                   where: str = "") -> None:
     """Replace defaults that point at another key (:class:`Ref`) by that key's value; their
     key paths go to ``derived``."""
-    from mpmx.config.schema import Ref
+    from mpmx.config.key_types import Ref
 
     if not isinstance(node, dict):
         return

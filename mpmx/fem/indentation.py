@@ -39,7 +39,7 @@ import dolfinx.nls.petsc
 import ufl
 
 from mpmx.errors import SolverError, StepFailure
-from mpmx.fem.reference import _Problem, quadrature_material
+from mpmx.fem.twin_quadrature import MaterialProblem, quadrature_material
 from mpmx.forms import reference as forms
 from mpmx.materials.hencky import Hencky, hencky_update
 
@@ -160,7 +160,7 @@ def solve_sphere_indentation(problem: SphereBlock, grading: Grading, kappa: floa
     J = J_mat + ufl.derivative(R_c, u, du)
     force_form = dolfinx.fem.form(k_c * pen * (x[2] - centre[2]) / r * ds)
 
-    nl = _Problem(R, u, bcs, J, update=update)
+    nl = MaterialProblem(R, u, bcs, J, update=update)
     solver = dolfinx.nls.petsc.NewtonSolver(comm, nl)
     solver.convergence_criterion = "residual"
     solver.rtol = rtol

@@ -272,3 +272,17 @@ class PVDCollection:
         text = self.to_xml()
         with atomic_path(self.path) as tmp:
             tmp.write_text(text)
+
+
+def write_octree_leaves(path, model, du, fill: np.ndarray) -> None:
+    """``Octree_<n>.vtu``: the current leaves (hexahedra) with cell fields ``Sim active``
+    (1 where GIMPs are), ``fill fraction`` (``fill`` (m,), :func:`mpmx.octree_model.leaf_fill`), ``level``
+    (0 = base cells) and ``cell size`` [m], and the nodal ``displacement`` of the converged
+    increment (T du_hat, ``du`` the global free dofs; zero at n = 0). Rank 0 writes it."""
+    mesh = model.octree.mesh
+    tree = mesh.tree
+    nodal = np.zeros((len(mesh.lattice), 3)) if du is None else mesh.T @ np.asarray(du).reshape(-1, 3)
+    write_background_mesh(path, tree.node_coordinates(mesh.lattice), mesh.conn,
+                          cell_data={"Sim active": (fill > 0.0).astype(np.int32), "fill fraction": fill,
+                                     "level": tree.levels.astype(np.int32), "cell size": tree.sizes()},
+                          point_data={"displacement": nodal})

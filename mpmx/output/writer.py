@@ -121,10 +121,10 @@ class OutputWriter:
             write_array_csv(self._record("mpData", n, time, ".csv"), columns, rows)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         if self.vtu and octree is not None:  # the leaves of the octree (issue 14)
-            from mpmx.octree_model import write_leaves
+            from mpmx.output.vtk import write_octree_leaves
 
             path = self._record("Octree", n, time, ".vtu")
-            write_leaves(path, model, du, fill)
+            write_octree_leaves(path, model, du, fill)
             self._series_for("Octree").add(time, path)
         if self.vtu and octree is None:
             points, cells = self._mesh
