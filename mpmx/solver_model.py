@@ -18,8 +18,7 @@ The choices (`"linear solver"` in the input):
   grid (:mod:`mpmx.fem.multigrid`) in place of AMG; on the octree their AMG twins. ``cg-gmg``
   sets up each Newton matrix anew but, since 24 Dec 2026, solves it inexactly as the reuse
   kinds do (at most 1e-8 of the true residual): 4.4 CG iterations per solve on the pressed
-  icosphere instead of 7.7 (the cost model below still counts the 7.4 of solves to 1e-12, so
-  it predicts cg-gmg a little dearer than it is).
+  icosphere instead of 7.7 (the cost model below counts the inexact solves since 25 Dec 2026).
 - ``auto``: :func:`choose`, from the costs below and the memory.
 
 The model (seconds and bytes, n = dofs of the background mesh, G = GIMPs), fitted to a rigid
@@ -71,29 +70,34 @@ KINDS = ("auto",) + DIRECT + REUSE + ITERATIVE
 #: reference size of the fits [dofs]
 N_REF = 27_783
 #: [s] one MUMPS factorisation of a deformed GIMP Newton matrix of N_REF dofs
-FACTOR_SECONDS = 4.6
-#: growth of the factorisation time with the dofs (27,783 -> 107,811: 4.6 s -> ~30 s)
-FACTOR_EXPONENT = 1.4
+FACTOR_SECONDS = 3.2
+#: growth of the factorisation time with the dofs (bench/solver_crossover.py, 25 Dec 2026: 0.096 s
+#: at 3,993 dofs, 0.20 s at 6,591, 3.2 s at 27,783; 107,811: 19-53 s)
+FACTOR_EXPONENT = 1.8
 #: LU factor entries at N_REF dofs (L and U, MUMPS INFOG(29))
 FILL_ENTRIES = 77.1e6
 #: bytes per factor entry, MUMPS's whole memory (INFOG(22)) over its entries
 FACTOR_BYTES_PER_ENTRY = 10.0
 #: [s] per factor entry and Krylov iteration (forward and backward substitution)
-LU_APPLY_SECONDS_PER_ENTRY = 1.1e-9
+LU_APPLY_SECONDS_PER_ENTRY = 6.5e-10
 #: [s] per dof, GAMG set-up with the near-null space
 GAMG_SETUP_SECONDS_PER_DOF = 2.5e-5
 #: [s] per dof, one GAMG-preconditioned Krylov iteration
 GAMG_CYCLE_SECONDS_PER_DOF = 3.8e-6
-#: [s] per dof, geometric multigrid's set-up (its levels made anew: the Galerkin coarse
-#: matrices, ILU(0) of every level) and one preconditioned Krylov iteration (V-cycle, one
-#: ILU(0) sweep each way); its Krylov iterations per solve to 1e-12 with a set-up of that
-#: matrix (cg-gmg), and per solve and Newton iterations per set-up with a kept one
-#: (gmg-reuse). Measured on the pressed sphere (27,783 dofs, 251 entries per row): 0.57 s,
-#: 0.087 s, 7.4 (cg-gmg: 312 iterations in 42 solves), 13 and 1.6 (gmg-reuse: 539 in 42, 27
-#: set-ups). The 32^3 cube's matrices (77-125 entries per row) cost less per dof.
-GMG_SETUP_SECONDS_PER_DOF = 2.05e-5
-GMG_CYCLE_SECONDS_PER_DOF = 3.1e-6
-GMG_KRYLOV_EXACT = 7.5
+#: [s] per dof at N_REF dofs, geometric multigrid's set-up (its levels made anew: the Galerkin
+#: coarse matrices, ILU(0) of every level; below N_REF it grows as (n / N_REF)^GMG_SETUP_EXPONENT,
+#: above it linearly: the 32^3 cube's matrices, 77-125 entries per row, cost less per dof) and one
+#: preconditioned Krylov iteration (V-cycle, one ILU(0) sweep each way); cg-gmg's Krylov
+#: iterations per solve (an Eisenstat-Walker tolerance, a set-up per Newton matrix), and
+#: gmg-reuse's per solve and Newton iterations per set-up with a kept one. Measured on the
+#: pressed sphere on 10-20 cells per metre (bench/solver_crossover.py, 25 Dec 2026, 3,993 to
+#: 27,783 dofs): set-ups 0.027, 0.053, 0.087, 0.16 and 0.38 s, 1.2e-6 to 1.3e-6 s per dof and
+#: iteration, 3.7-4.3 iterations per solve; gmg-reuse 13 and 1.6 (539 in 42 solves, 27 set-ups,
+#: 15 Dec 2026).
+GMG_SETUP_SECONDS_PER_DOF = 1.36e-5
+GMG_SETUP_EXPONENT = 1.37
+GMG_CYCLE_SECONDS_PER_DOF = 1.3e-6
+GMG_KRYLOV_INEXACT = 4.3
 GMG_KRYLOV_PER_SOLVE = 13.0
 GMG_ITERATIONS_PER_REBUILD = 1.6
 #: [s] per GIMP, what a Newton iteration costs besides the linear solve
@@ -115,13 +119,13 @@ GAMG_REBUILD_ITERATIONS = 12
 #: Newton iterations one factorisation serves and Krylov iterations per solve (measured with
 #: bench/newton_cost.py: the sphere 43 / 10 and 535 / 43, the 32^3 cube 4 / 2 and 1); GAMG:
 #: set-ups and iterations to a true residual of 1e-8 (45 on the cube's deformed matrix)
-LU_ITERATIONS_PER_REBUILD = 4.0
-LU_KRYLOV_PER_SOLVE = 12.0
+LU_ITERATIONS_PER_REBUILD = 5.0
+LU_KRYLOV_PER_SOLVE = 10.0
 GAMG_ITERATIONS_PER_REBUILD = 3.0
 GAMG_KRYLOV_PER_SOLVE = 45.0
 #: below this predicted factorisation time [s] auto factorises every Newton matrix: reuse would
 #: save less than that per iteration, and exact Newton steps are reproducible bit for bit
-EXACT_MAX_FACTOR_SECONDS = 0.25
+EXACT_MAX_FACTOR_SECONDS = 0.06
 #: a direct solver is used when its factor and kept matrix take at most this share of the
 #: memory available
 DIRECT_MEMORY_SHARE = 0.7
@@ -129,6 +133,12 @@ DIRECT_MEMORY_SHARE = 0.7
 
 def factor_seconds(n_dofs: int) -> float:
     return FACTOR_SECONDS * (n_dofs / N_REF) ** FACTOR_EXPONENT
+
+
+def gmg_setup_seconds(n_dofs: int) -> float:
+    """Predicted seconds of one geometric multigrid set-up (:data:`GMG_SETUP_SECONDS_PER_DOF`)."""
+    scale = n_dofs / N_REF
+    return GMG_SETUP_SECONDS_PER_DOF * N_REF * (scale ** GMG_SETUP_EXPONENT if scale < 1.0 else scale)
 
 
 def factor_entries(n_dofs: int) -> float:
@@ -164,9 +174,9 @@ def seconds_per_iteration(kind: str, n_dofs: int) -> float:
         apply = LU_APPLY_SECONDS_PER_ENTRY * factor_entries(n_dofs)
         return factor_seconds(n_dofs) / LU_ITERATIONS_PER_REBUILD + LU_KRYLOV_PER_SOLVE * apply
     if kind in GEOMETRIC:
-        setup, cycle = GMG_SETUP_SECONDS_PER_DOF * n_dofs, GMG_CYCLE_SECONDS_PER_DOF * n_dofs
-        if kind == "cg-gmg":  # a set-up per solve (counted at its iterations to 1e-12)
-            return setup + GMG_KRYLOV_EXACT * cycle
+        setup, cycle = gmg_setup_seconds(n_dofs), GMG_CYCLE_SECONDS_PER_DOF * n_dofs
+        if kind == "cg-gmg":  # a set-up per solve, each solved inexactly
+            return setup + GMG_KRYLOV_INEXACT * cycle
         return setup / GMG_ITERATIONS_PER_REBUILD + GMG_KRYLOV_PER_SOLVE * cycle
     setup = GAMG_SETUP_SECONDS_PER_DOF * n_dofs
     cycle = GAMG_CYCLE_SECONDS_PER_DOF * n_dofs

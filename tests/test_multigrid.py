@@ -14,9 +14,9 @@ from conftest import write_input
 
 
 def test_levels_halve_the_axes_that_have_cells():
-    assert [tuple(c) for c in level_cells(np.array([32, 32, 32]))] == [(32, 32, 32), (16, 16, 16), (8, 8, 8)]
+    assert [tuple(c) for c in level_cells(np.array([32, 32, 32]))] == [(32, 32, 32), (16, 16, 16), (8, 8, 8), (4, 4, 4)]
     # odd counts round up; a single cell along an axis stays one; the tutorial's 2^3: one level
-    assert [tuple(c) for c in level_cells(np.array([41, 1, 30]))] == [(41, 1, 30), (21, 1, 15)]
+    assert [tuple(c) for c in level_cells(np.array([41, 1, 30]))] == [(41, 1, 30), (21, 1, 15), (11, 1, 8)]
     assert len(level_cells(np.array([2, 2, 2]))) == 1
 
 
@@ -195,7 +195,7 @@ def test_an_indefinite_matrix_turns_cg_into_gmres():
 
     from mpmx.fem import LinearSolver
 
-    n = 16  # two levels (8^3 cells would be one: the coarsest LU alone)
+    n = 16  # three levels (4^3 cells would be one: the coarsest LU alone)
     nodes = (n + 1) ** 3
     hierarchy = GridHierarchy(np.array([n, n, n]), np.arange(nodes), np.array([[0, nodes]]), 0)
     A, b = _laplace_system(n, np.ones(nodes))
@@ -216,7 +216,7 @@ def test_an_indefinite_matrix_turns_cg_into_gmres():
 def test_a_free_body_keeps_its_dofs_on_every_level(tmp_path):
     """A plate free to settle under its weight (its dofs past the grid's, the last rank's, in
     every level's numbering): cg-gmg gives MUMPS's settlement, in a few CG iterations per
-    solve (16 x 16 x 12 cells: two levels). (That the body's dofs are carried, not dropped, is
+    solve (16 x 16 x 12 cells: three levels). (That the body's dofs are carried, not dropped, is
     checked by test_ranks_split_the_serial_interpolation; dropping them costs no iterations
     here.)"""
     import mpmx

@@ -158,11 +158,13 @@ def test_geometric_multigrid_on_2_ranks_gives_the_serial_answer(tmp_path):
     assert res[2]["count"] == res[1]["count"] and res[2]["gids"] == res[1]["gids"]
     # the same Newton iterations; cg-gmg's steps are inexact (at most 1e-8 of the true
     # residual), and where each one ends depends on the smoother (the ranks' additive Schwarz
-    # ILU(0) or one ILU(0)): the errors between differ by a few per cent (the second of the
-    # first increment: 5.31e-4 on 2 ranks, 5.48e-4 in serial); the answer (above) by 1e-8
+    # ILU(0) or one ICC(0)): the errors between differ by up to a fifth (the second of the
+    # first increment: 5.32e-4 on 2 ranks, 6.26e-4 in serial, 5.30e-4 with exact steps; with
+    # two grid levels instead of three, before 25 Dec 2026, 5.31e-4 and 5.48e-4: a residual of
+    # 1e-8 bounds the error of a penalty-stiffened system loosely); the answer (above) by 1e-8
     for e, f in zip(res[2]["errors"], res[1]["errors"], strict=True):
         assert len(e) == len(f)
-        assert np.allclose(e, f, rtol=0.1, atol=1e-8), (e, f)
+        assert np.allclose(e, f, rtol=0.25, atol=1e-8), (e, f)
     serial, two = res[1]["solver"], res[2]["solver"]
     assert serial["kind"] == two["kind"] == "cg-gmg" and serial["solves"] == two["solves"]
     assert serial["krylov_iterations"] <= 10 * serial["solves"], serial

@@ -194,6 +194,24 @@ def test_auto_chooses_from_the_cost_and_the_memory():
     assert sm.choose("auto", 2_000_000, "mumps", 20e9, geometric=True).kind == "cg-gmg"
 
 
+def test_the_cost_model_follows_the_crossover_bench():
+    """The model's seconds per Newton iteration against those bench/solver_crossover.py measured
+    (the pressed sphere on 10-20 cells per metre, 25 Dec 2026): each within 1.5x, and auto's
+    pick the cheaper measured one (cg-gmg at every size from 3,993 dofs on the uniform grid,
+    exact mumps below about 3,000)."""
+    from mpmx import solver_model as sm
+
+    measured = {  # dofs: (mumps-reuse, cg-gmg) [s per Newton iteration]
+        3_993: (0.053, 0.046), 6_591: (0.106, 0.081), 10_125: (0.159, 0.135),
+        14_739: (0.333, 0.249), 27_783: (1.368, 0.563)}
+    for n, times in measured.items():
+        for kind, t in zip(("mumps-reuse", "cg-gmg"), times):
+            assert 1 / 1.5 < sm.seconds_per_iteration(kind, n) / t < 1.5, (kind, n)
+        assert sm.choose("auto", n, "mumps", None, geometric=True).kind == "cg-gmg"
+    assert sm.factor_seconds(3_993) == pytest.approx(0.096, rel=0.5)  # exact mumps there: 0.100 s
+    assert sm.choose("auto", 2_142, "mumps", None, geometric=True).kind == "mumps"  # the footing
+
+
 def test_a_direct_solver_that_does_not_fit_falls_back_with_a_note():
     from mpmx.fem import LinearSolver
 

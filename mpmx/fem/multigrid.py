@@ -27,8 +27,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-#: the coarsest level has at most this many grid dofs (solved by LU)
-COARSEST_DOFS = 3000
+#: the coarsest level has at most this many grid dofs (solved by LU). Its LU is redone with
+#: each set-up, and a Galerkin coarse matrix is dense: at 3000 the pressed sphere on 16^3 cells
+#: (14,739 dofs) kept 8^3 cells (2,187 dofs) as its coarsest level, and its LU took 40 % of
+#: the solve; at 1000 (4^3 cells) the solve took 0.27-0.35 s per Newton iteration instead of
+#: 0.47, on 12^3 and 14^3 cells 0.087 and 0.165 s instead of 0.133 and 0.233, the same Newton
+#: iterations, CG iterations within 2 % (bench/solver_crossover.py; 400 was no better)
+COARSEST_DOFS = 1000
 
 
 def level_cells(n: np.ndarray) -> list[np.ndarray]:
