@@ -1,9 +1,7 @@
 """Reuse of the linear solver's work across Newton iterations and increments (issue 15): a kept
 factorisation preconditions GMRES, the Newton steps are inexact (Eisenstat-Walker) and tight at
 the end; the converged answers are those of exact steps."""
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
