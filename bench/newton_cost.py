@@ -39,7 +39,8 @@ Run: .venv/bin/python bench/newton_cost.py [--cases sphere footing cube32] [--ba
 The base of 24 Dec 2026 ran in a venv of its own: /usr/bin/python3 -m venv
 --system-site-packages V; V/bin/pip install --no-deps -e TREE; V/bin/pip install trimesh==4.5.3
 rtree; then --baseline TREE --baseline-python V/bin/python (pip gives today's venv trimesh
-5.2.5, which makes the base's r-tree contact search 1.6x slower).
+5.2.5, which makes the base's r-tree contact search 1.6x slower). Warm the base's numba cache
+first (cd /tmp && V/bin/python -m mpmx.warmup, 16 s), or its first run pays the compilation.
 """
 from __future__ import annotations
 
