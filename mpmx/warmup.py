@@ -6,7 +6,7 @@ code next to the module (``mpmx/__pycache__``); with an empty cache that takes a
 warm. It runs the tutorial's contact cube for two increments without output in a temporary
 folder (which also fills FFCx's cache with the ghost-penalty form), then with von Mises and
 F-bar for one increment, then on an octree refined at the cube's face, then builds and searches
-the contact BVH of a small sphere.
+the contact BVH of a small sphere, and filters a small matrix for the multigrid smoother.
 """
 from __future__ import annotations
 
@@ -43,6 +43,7 @@ def main() -> int:
         path.write_text(json.dumps(data))
         mpmx.run(path, output_dir=Path(tmp) / "octree", quiet=True)
     warm_contact_search()
+    warm_smoother_matrix()
     print(f"mpmx: numba kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
     return 0
 
@@ -59,5 +60,17 @@ def warm_contact_search() -> None:
     bvh.closest(bvh.build(sphere.vertices, sphere.faces), np.asarray(sphere.vertices) * 1.1)
 
 
+def warm_smoother_matrix() -> None:
+    """The finest multigrid smoother's filter (mpmx/fem/near_couplings.py), on one 2-node grid."""
+    import numpy as np
+
+    from mpmx.fem.near_couplings import near_couplings
+
+    indptr = np.arange(0, 37, 6, dtype=np.int32)
+    near_couplings(indptr, np.tile(np.arange(6, dtype=np.int32), 6), np.ones(36),
+                   np.array([[0, 0, 0], [1, 0, 0]], dtype=np.int64))
+
+
 if __name__ == "__main__":
     sys.exit(main())
+

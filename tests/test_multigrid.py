@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from mpmx.fem import multigrid
 from mpmx.fem import to_scipy
@@ -237,3 +238,83 @@ def test_a_free_body_keeps_its_dofs_on_every_level(tmp_path):
     assert res.increments[-1].translation[0][2] == pytest.approx(ref.increments[-1].translation[0][2], rel=1e-10)
     assert res.solver["kind"] == "cg-gmg"
     assert res.solver["krylov_iterations"] <= 8 * res.solver["solves"], res.solver
+
+
+def test_the_finest_smoother_keeps_the_couplings_of_neighbour_nodes():
+    """mpmx.fem.near_couplings: the compiled kernel and its numpy twin drop exactly the entries
+    between grid nodes more than one cell apart along an axis (in the hierarchy's global block
+    numbering), and keep every entry of a row or column past the grid (a free body's dofs)."""
+    from mpmx.fem.near_couplings import near_couplings, near_couplings_numpy
+
+    rng = np.random.default_rng(3)
+    n = np.array([4, 3, 2])
+    nodes = int(np.prod(n + 1))
+    node_block = rng.permutation(nodes)  # a reordered numbering, as dolfinx's
+    hierarchy = GridHierarchy(n, node_block, np.array([[0, nodes]]), 0)
+    size = 3 * nodes + 6  # and a free body's 6 dofs
+    dense = np.where(rng.random((size, size)) < 0.3, rng.standard_normal((size, size)), 0.0)
+    M = sp.csr_matrix(dense)
+    ijk = hierarchy.block_ijk
+    blocks = np.arange(size) // 3
+    grid = blocks < nodes
+    near = np.ones((size, size), dtype=bool)
+    g = np.flatnonzero(grid)
+    d = np.abs(ijk[blocks[g]][:, None, :] - ijk[blocks[g]][None, :, :]).max(axis=2)
+    near[np.ix_(g, g)] = d <= 1
+    expected = np.where(near, dense, 0.0)
+    assert 0 < np.count_nonzero(expected) < np.count_nonzero(dense)
+    for kernel in (near_couplings, near_couplings_numpy):
+        indptr, indices, data = kernel(M.indptr.astype(np.int32), M.indices.astype(np.int32), M.data, ijk)
+        got = sp.csr_matrix((data, indices, indptr), shape=M.shape).toarray()
+        assert np.array_equal(got, expected)
+
+
+def _wide_system(n: int, scale: float):
+    """A 3-component SPD diffusion matrix with the 5^3-node stencil of straddling GIMPs (a 7-point
+    Laplacian plus a weak square of a 27-point stencil, the components coupled: 22 % of an inner
+    row's entries couple nodes at most one cell apart), on the structured (n + 1)^3 nodes, and a
+    right-hand side."""
+    from petsc4py import PETSc
+
+    m = n + 1
+    I1 = sp.identity(m)
+    D = sp.diags([-np.ones(m - 1), 2 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1])
+    L = sp.kron(I1, sp.kron(I1, D)) + sp.kron(I1, sp.kron(D, I1)) + sp.kron(D, sp.kron(I1, I1))
+    T = sp.diags([np.ones(m - 1), 3 * np.ones(m), np.ones(m - 1)], [-1, 0, 1])
+    B = sp.kron(T, sp.kron(T, T))
+    rng = np.random.default_rng(1)
+    C = sp.diags(np.sqrt(1.0 + scale * rng.random(m**3)))
+    S = np.array([[2.0, 0.5, 0.0], [0.5, 2.0, 0.5], [0.0, 0.5, 2.0]])  # couples the components
+    K = sp.kron(C @ (L + 0.1 * (B @ B) / 11.0**3) @ C + 1e-3 * sp.identity(m**3), S, format="csr")
+    A = PETSc.Mat().createAIJ(size=K.shape, csr=(K.indptr.astype(PETSc.IntType),
+                                                K.indices.astype(PETSc.IntType), K.data))
+    A.assemble()
+    b = A.createVecLeft()
+    b.array[:] = rng.normal(size=K.shape[0])
+    return A, b, K
+
+
+def test_the_finest_smoother_factorises_the_near_couplings_of_a_wide_pattern():
+    """cg-gmg on a matrix of straddling GIMPs' pattern (5^3 nodes per row): the finest smoother's
+    matrix holds the near couplings alone (made once for the pattern, its values redone for the
+    next matrix of that pattern), and each solve is the matrix's own (scipy's) to 1e-9."""
+    from mpi4py import MPI
+    from scipy.sparse.linalg import spsolve
+
+    from mpmx.fem import LinearSolver
+
+    n = 12
+    nodes = (n + 1) ** 3
+    hierarchy = GridHierarchy(np.array([n, n, n]), np.arange(nodes), np.array([[0, nodes]]), 0)
+    solver = LinearSolver(MPI.COMM_SELF, "cg-gmg", 3 * nodes, hierarchy=hierarchy)
+    kept = None
+    for scale in (0.5, 2.0):
+        A, b, K = _wide_system(n, scale)
+        x = solver.solve(A, b.copy(), np.zeros(0, dtype=np.int64), rtol=1e-12, true_residual=True)
+        smoother = solver.levels.smoother
+        assert smoother is not None and 0.2 < smoother.getInfo()["nz_used"] / K.nnz < 0.3
+        kept = kept or smoother
+        assert smoother is kept  # the same pattern: the same matrix, new values
+        exact = spsolve(K.tocsc(), b.array)
+        assert np.linalg.norm(x.array - exact) <= 1e-9 * np.linalg.norm(exact)
+    assert solver.stats.krylov_iterations <= 2 * 8, solver.stats.krylov_iterations  # 8 measured

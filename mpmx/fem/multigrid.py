@@ -27,6 +27,12 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+#: the finest smoother factorises the near couplings alone (:meth:`KeptLevels.attach_smoother`)
+#: where they are at most this share of the Newton matrix's entries (the pressed icosphere's
+#: deformed matrices: 24 %)
+SMOOTHER_MAX_KEPT = 0.5
+#: the most near couplings of a row: 3 dofs of the 3^3 nodes of a node's cells
+NEAR_PER_ROW = 81
 #: the coarsest level has at most this many grid dofs (solved by LU). Its LU is redone with
 #: each set-up, and a Galerkin coarse matrix is dense: at 3000 the pressed sphere on 16^3 cells
 #: (14,739 dofs) kept 8^3 cells (2,187 dofs) as its coarsest level, and its LU took 40 % of
@@ -102,6 +108,14 @@ class GridHierarchy:
     @property
     def num_levels(self) -> int:
         return len(self.cells)
+
+    @property
+    def block_ijk(self) -> np.ndarray:
+        """(grid blocks, 3) the structured indices of each fine node block (global numbers)."""
+        if getattr(self, "_block_ijk", None) is None:
+            self._block_ijk = np.empty((self.number[0].size, 3), dtype=np.int64)
+            self._block_ijk[self.number[0]] = _ids(self.cells[0])
+        return self._block_ijk
 
     def local_interpolation(self, level: int, extra: int) -> tuple[sp.csr_matrix, tuple, tuple]:
         """The rows this rank owns of the interpolation from level ``level + 1`` to ``level``, in
@@ -208,6 +222,8 @@ class KeptLevels:
         self.made = False  # whether the KSP holds levels
         self.key = None  # the pattern they were made for (None: make new ones)
         self.fine = None  # the kept matrix they were made on (the caller's)
+        self.smoother = None  # serial: the finest smoother's matrix (near couplings), its pattern
+        self.smoother_key = None
 
     def prepare(self, ksp, fine, key, symmetric: bool, configure) -> None:
         """Levels for setting ``ksp`` (PCMG) up on the kept matrix ``fine`` of pattern ``key``:
@@ -224,12 +240,61 @@ class KeptLevels:
         configure()
         self.made, self.key, self.fine = True, key, fine
 
+    def attach_smoother(self, ksp, fine, key) -> None:
+        """In serial, after :meth:`prepare`: the finest smoother factorises only the couplings of
+        nodes at most one cell apart of the kept matrix ``fine`` (pattern ``key``;
+        :mod:`mpmx.fem.near_couplings`), the whole ``fine`` its operator, where those are at
+        most :data:`SMOOTHER_MAX_KEPT` of the entries (decided once per pattern); that matrix's
+        values are redone in place for a matrix of the same pattern, as ``fine``'s are (PETSc
+        then redoes only the numbers of its factorisation). Otherwise, under mpirun (additive
+        Schwarz) and on a single level (the LU of the coarsest) the smoother has the whole
+        matrix. (The Galerkin coarse matrices are then made of both: a second product per
+        level, which the 32^3 cube's matrices, 65 % or more near couplings, did not repay: 4
+        set-ups 3.5 s instead of 1.7 s, 22 CG iterations instead of 13.)"""
+        pc = ksp.getPC()
+        if self.comm.size > 1 or pc.getMGLevels() < 2:
+            return
+        finest = pc.getMGSmoother(pc.getMGLevels() - 1)
+        if key is None or key != self.smoother_key:  # a new pattern: is the filter worth it?
+            self._drop_smoother()
+            self.smoother_key = key
+            few = fine.getInfo()["nz_used"] * SMOOTHER_MAX_KEPT <= NEAR_PER_ROW * fine.getSize()[0]
+            self.smoother = None if few else self._near_matrix(fine)  # None: the whole matrix
+        elif self.smoother is not None:  # the same pattern: the values redone in place
+            self._near_matrix(fine, into=self.smoother)
+        finest.setOperators(fine, fine if self.smoother is None else self.smoother)
+
+    def _near_matrix(self, fine, into=None):
+        """The near couplings of ``fine`` as a new AIJ matrix (None when they are more than
+        :data:`SMOOTHER_MAX_KEPT` of its entries), or written into ``into`` (same pattern)."""
+        from petsc4py import PETSc
+
+        from mpmx.fem.near_couplings import smoother_csr
+
+        whole = fine.getValuesCSR()
+        indptr, indices, data = smoother_csr(*whole, self.hierarchy.block_ijk)
+        if into is not None:
+            into.setValuesCSR(indptr, indices, data)
+            into.assemble()
+            return into
+        if indices.size > SMOOTHER_MAX_KEPT * whole[1].size:
+            return None
+        matrix = PETSc.Mat().createAIJ(size=fine.getSizes(), csr=(indptr, indices, data), comm=fine.getComm())
+        matrix.assemble()
+        return matrix
+
+    def _drop_smoother(self) -> None:
+        if self.smoother is not None:
+            self.smoother.destroy()
+        self.smoother = self.smoother_key = None
+
     def forget(self) -> None:
         """New levels at the next set-up (a checkpoint: a restarted run starts so)."""
-        self.key = self.fine = None
+        self.key = self.fine = self.smoother_key = None
 
     def destroy(self) -> None:
         self.forget()
+        self._drop_smoother()
         for P in self.interpolations or []:
             P.destroy()
         self.interpolations, self.made = None, False

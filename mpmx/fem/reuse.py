@@ -129,6 +129,8 @@ class KeptPreconditioner:
             # built on the kept copy alone: the smoothers of GAMG's finest level keep no A
             self.ksp.setOperators(self._P, self._P)
             t0 = time.perf_counter()
+            if self.geometric:
+                self.levels.attach_smoother(self.ksp, self._P, self._P_key)
             self.ksp.setUp()
             self.stats.factor_time += time.perf_counter() - t0
         self.stats.factorizations += 1
