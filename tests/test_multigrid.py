@@ -264,8 +264,8 @@ def test_the_finest_smoother_keeps_the_couplings_of_neighbour_nodes():
     expected = np.where(near, dense, 0.0)
     assert 0 < np.count_nonzero(expected) < np.count_nonzero(dense)
     for kernel in (near_couplings, near_couplings_numpy):
-        indptr, indices, data = kernel(M.indptr.astype(np.int32), M.indices.astype(np.int32), M.data, ijk)
-        got = sp.csr_matrix((data, indices, indptr), shape=M.shape).toarray()
+        indptr, kept = kernel(M.indptr.astype(np.int32), M.indices.astype(np.int32), ijk)
+        got = sp.csr_matrix((M.data[kept], M.indices[kept], indptr), shape=M.shape).toarray()
         assert np.array_equal(got, expected)
 
 

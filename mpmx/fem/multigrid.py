@@ -93,6 +93,8 @@ class GridHierarchy:
         fine_owner = np.searchsorted(starts, node_block, side="right") - 1  # (fine nodes,)
         self.owner = [fine_owner]  # per level: owning rank of each structured node
         self.number = [node_block]  # per level: global node (block) number of each structured node
+        self.block_ijk = np.empty((node_block.size, 3), dtype=np.int64)  # (grid blocks, 3)
+        self.block_ijk[node_block] = _ids(self.cells[0])  # the structured indices of each global block
         scale = np.ones(3, dtype=np.int64)
         n0 = self.cells[0]
         for fine, coarse in zip(self.cells[:-1], self.cells[1:]):
@@ -108,14 +110,6 @@ class GridHierarchy:
     @property
     def num_levels(self) -> int:
         return len(self.cells)
-
-    @property
-    def block_ijk(self) -> np.ndarray:
-        """(grid blocks, 3) the structured indices of each fine node block (global numbers)."""
-        if getattr(self, "_block_ijk", None) is None:
-            self._block_ijk = np.empty((self.number[0].size, 3), dtype=np.int64)
-            self._block_ijk[self.number[0]] = _ids(self.cells[0])
-        return self._block_ijk
 
     def local_interpolation(self, level: int, extra: int) -> tuple[sp.csr_matrix, tuple, tuple]:
         """The rows this rank owns of the interpolation from level ``level + 1`` to ``level``, in
@@ -222,8 +216,9 @@ class KeptLevels:
         self.made = False  # whether the KSP holds levels
         self.key = None  # the pattern they were made for (None: make new ones)
         self.fine = None  # the kept matrix they were made on (the caller's)
-        self.smoother = None  # serial: the finest smoother's matrix (near couplings), its pattern
-        self.smoother_key = None
+        self.smoother = None  # serial: the finest smoother's matrix (near couplings), the kept
+        self.smoother_key = None  # matrix's pattern it was made for, its CSR pattern (indptr,
+        self.smoother_pattern = self.smoother_kept = None  # indices), its entries' positions there
 
     def prepare(self, ksp, fine, key, symmetric: bool, configure) -> None:
         """Levels for setting ``ksp`` (PCMG) up on the kept matrix ``fine`` of pattern ``key``:
@@ -258,35 +253,35 @@ class KeptLevels:
         if key is None or key != self.smoother_key:  # a new pattern: is the filter worth it?
             self._drop_smoother()
             self.smoother_key = key
-            few = fine.getInfo()["nz_used"] * SMOOTHER_MAX_KEPT <= NEAR_PER_ROW * fine.getSize()[0]
-            self.smoother = None if few else self._near_matrix(fine)  # None: the whole matrix
-        elif self.smoother is not None:  # the same pattern: the values redone in place
-            self._near_matrix(fine, into=self.smoother)
+            if fine.getInfo()["nz_used"] * SMOOTHER_MAX_KEPT > NEAR_PER_ROW * fine.getSize()[0]:
+                self._make_smoother(fine)
+        elif self.smoother is not None:  # the same pattern: its values redone in place
+            data = fine.getValuesCSR()[2]
+            self.smoother.setValuesCSR(*self.smoother_pattern, data[self.smoother_kept])
+            self.smoother.assemble()
         finest.setOperators(fine, fine if self.smoother is None else self.smoother)
 
-    def _near_matrix(self, fine, into=None):
-        """The near couplings of ``fine`` as a new AIJ matrix (None when they are more than
-        :data:`SMOOTHER_MAX_KEPT` of its entries), or written into ``into`` (same pattern)."""
+    def _make_smoother(self, fine) -> None:
+        """The near couplings of ``fine`` as a new AIJ matrix, with their positions in its
+        entries for the later matrices of its pattern; none when they are more than
+        :data:`SMOOTHER_MAX_KEPT` of its entries."""
         from petsc4py import PETSc
 
-        from mpmx.fem.near_couplings import smoother_csr
+        from mpmx.fem.near_couplings import smoother_pattern
 
-        whole = fine.getValuesCSR()
-        indptr, indices, data = smoother_csr(*whole, self.hierarchy.block_ijk)
-        if into is not None:
-            into.setValuesCSR(indptr, indices, data)
-            into.assemble()
-            return into
-        if indices.size > SMOOTHER_MAX_KEPT * whole[1].size:
-            return None
-        matrix = PETSc.Mat().createAIJ(size=fine.getSizes(), csr=(indptr, indices, data), comm=fine.getComm())
-        matrix.assemble()
-        return matrix
+        indptr, indices, data = fine.getValuesCSR()
+        near_indptr, kept = smoother_pattern(indptr, indices, self.hierarchy.block_ijk)
+        if kept.size > SMOOTHER_MAX_KEPT * indices.size:
+            return
+        self.smoother_pattern, self.smoother_kept = (near_indptr, indices[kept]), kept
+        self.smoother = PETSc.Mat().createAIJ(size=fine.getSizes(), csr=(*self.smoother_pattern, data[kept]),
+                                              comm=fine.getComm())
+        self.smoother.assemble()
 
     def _drop_smoother(self) -> None:
         if self.smoother is not None:
             self.smoother.destroy()
-        self.smoother = self.smoother_key = None
+        self.smoother = self.smoother_key = self.smoother_pattern = self.smoother_kept = None
 
     def forget(self) -> None:
         """New levels at the next set-up (a checkpoint: a restarted run starts so)."""

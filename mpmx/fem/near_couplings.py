@@ -18,12 +18,13 @@ import numpy as np
 from mpmx.compiled import _njit
 
 
-def near_couplings_numpy(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
-                         block_ijk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The CSR matrix (``indptr``, ``indices``, ``data``; 3 dofs per node block) without the
-    entries between grid blocks whose structured indices ``block_ijk`` ((grid blocks, 3)) differ
-    by more than one along an axis. Rows and columns past the grid's blocks (a free rigid body's
-    dofs) keep every entry. Returns the new (indptr, indices, data)."""
+def near_couplings_numpy(indptr: np.ndarray, indices: np.ndarray,
+                         block_ijk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The entries of the CSR pattern (``indptr``, ``indices``; 3 dofs per node block) that
+    couple grid blocks whose structured indices ``block_ijk`` ((grid blocks, 3)) differ by at
+    most one along every axis; rows and columns past the grid's blocks (a free rigid body's
+    dofs) keep every entry. Returns the new indptr and the positions of the kept entries (the
+    new matrix's indices and values are ``indices[kept]``, ``data[kept]``)."""
     n_blocks = block_ijk.shape[0]
     rows = np.repeat(np.arange(indptr.size - 1), np.diff(indptr))
     br, bc = rows // 3, indices // 3
@@ -33,37 +34,34 @@ def near_couplings_numpy(indptr: np.ndarray, indices: np.ndarray, data: np.ndarr
     keep[grid[far]] = False
     counts = np.bincount(rows[keep], minlength=indptr.size - 1)
     new_indptr = np.concatenate([[0], np.cumsum(counts)]).astype(indptr.dtype)
-    return new_indptr, indices[keep], data[keep]
+    return new_indptr, np.flatnonzero(keep)
 
 
 @_njit
-def near_couplings(indptr, indices, data, block_ijk):
+def near_couplings(indptr, indices, block_ijk):
     """Compiled twin of :func:`near_couplings_numpy` (the same arrays)."""
     n_rows, n_blocks = indptr.size - 1, block_ijk.shape[0]
     new_indptr = np.zeros(n_rows + 1, dtype=indptr.dtype)
-    new_indices = np.empty_like(indices)
-    new_data = np.empty_like(data)
+    kept = np.empty(indices.size, dtype=np.int64)
     m = 0
     for r in range(n_rows):
         br = r // 3
         for e in range(indptr[r], indptr[r + 1]):
-            c = indices[e]
-            bc = c // 3
+            bc = indices[e] // 3
             if br < n_blocks and bc < n_blocks:
                 if (abs(block_ijk[br, 0] - block_ijk[bc, 0]) > 1 or abs(block_ijk[br, 1] - block_ijk[bc, 1]) > 1
                         or abs(block_ijk[br, 2] - block_ijk[bc, 2]) > 1):
                     continue
-            new_indices[m] = c
-            new_data[m] = data[e]
+            kept[m] = e
             m += 1
         new_indptr[r + 1] = m
-    return new_indptr, new_indices[:m], new_data[:m]
+    return new_indptr, kept[:m]
 
 
-def smoother_csr(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray,
-                 block_ijk: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def smoother_pattern(indptr: np.ndarray, indices: np.ndarray,
+                     block_ijk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`near_couplings`, or its numpy twin without numba (``MPMX_COMPILED=0``)."""
     from mpmx import compiled
 
     kernel = near_couplings if compiled.enabled() else near_couplings_numpy
-    return kernel(indptr, indices, data, np.ascontiguousarray(block_ijk, dtype=np.int64))
+    return kernel(indptr, indices, block_ijk)
