@@ -155,6 +155,34 @@ def test_the_kept_matrix_owns_its_values():
     assert _residual(B, x, rhs) <= 1e-12 and solver.stats.trace[-1][1] == 1
 
 
+def test_exact_solves_of_one_pattern_reuse_the_analysis():
+    """An exact direct solver factorises a kept copy of each Newton matrix: numerically only
+    while the pattern stays (an increment's iterations), with each matrix's own values (the
+    assembly's arrays may change after the solve), anew for another pattern."""
+    from mpmx.fem import LinearSolver
+
+    n = 200
+    solver = LinearSolver(MPI.COMM_SELF, "mumps")
+    none = np.zeros(0, dtype=np.int64)
+    rhs = PETSc.Vec().createSeq(n, comm=PETSc.COMM_SELF)
+    rhs.set(1.0)
+    for k, shift in enumerate((0.5, 2.0, 7.0)):
+        A, data = _laplacian(n, shift=shift)
+        x = solver.solve(A, rhs.copy(), none)
+        assert _residual(A, x, rhs) <= 1e-13
+        assert solver.stats.factorizations == k + 1 and solver.stats.numeric_only == k
+        data[:] = -7.0  # the next assembly reuses the arrays: the kept copy must not see it
+        assert np.all(solver._P.getValuesCSR()[2] != -7.0)
+    import scipy.sparse as sp
+
+    S = sp.diags([-1.0, -1.0, 5.0, -1.0, -1.0], [-2, -1, 0, 1, 2], shape=(n, n), format="csr")
+    wide = PETSc.Mat().createAIJ((n, n), csr=(S.indptr.astype(PETSc.IntType),
+                                              S.indices.astype(PETSc.IntType), S.data),
+                                 comm=PETSc.COMM_SELF)  # another pattern: a new analysis
+    x = solver.solve(wide, rhs.copy(), none)
+    assert _residual(wide, x, rhs) <= 1e-12 and solver.stats.numeric_only == 2
+
+
 def test_forcing_terms():
     """Eisenstat-Walker choice 2 with its safeguards: the first tolerance, the ratio of the
     errors squared, never looser than ETA_MAX, and the end game against the Newton tolerance."""

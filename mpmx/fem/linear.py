@@ -264,9 +264,16 @@ class LinearSolver(KeptPreconditioner):
         return self._options(values)
 
     def _solve(self, A: PETSc.Mat, rhs: PETSc.Vec, x: PETSc.Vec) -> int:
+        """One solve with a new factorisation (or AMG set-up) of ``A``. A direct solver
+        factorises the kept copy of ``A`` (:meth:`_keep_copy`): numerically only while the
+        pattern is the last one's (the Newton iterations of an increment)."""
         with self._factor_options():
-            self.ksp.setOperators(A)
             t0 = time.perf_counter()
+            if self.multigrid:
+                self.ksp.setOperators(A)
+            else:
+                self.stats.numeric_only += int(self._keep_copy(A))
+                self.ksp.setOperators(self._P)
             self.ksp.setUp()
             self.stats.factor_time += time.perf_counter() - t0
             self.stats.factorizations += 1

@@ -109,18 +109,9 @@ class KeptPreconditioner:
     def _rebuild(self, A: PETSc.Mat, fixed: np.ndarray) -> None:
         """A new preconditioner from ``A``: its values copied into the kept matrix when the
         pattern is the same (numeric factorisation only), else a new kept copy (collective)."""
-        key = _pattern_key(A)
         pc = self.ksp.getPC()
         pc.setReusePreconditioner(False)
-        same = self._P is not None and key == self._P_key
-        if same:
-            A.copy(self._P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        else:
-            if self._P is not None:
-                self._P.destroy()
-            self._P = A.duplicate(copy=True)
-            self._P_key = key
-            self._P_nnz = _nonzeros(A)
+        same = self._keep_copy(A)
         if self.multigrid:
             self._attach_modes(self._P, fixed)
         if self.geometric:  # (cg-gmg and gmg-reuse both keep _P)
@@ -139,6 +130,23 @@ class KeptPreconditioner:
         self._ready = True
         self._spent = 0
         self._rate = None
+
+    def _keep_copy(self, A: PETSc.Mat) -> bool:
+        """Copy ``A`` into the kept matrix ``_P``: its values only when the pattern is the kept
+        one's (a factorisation of ``_P`` is then numeric only: PETSc redoes the symbolic
+        analysis for a new matrix object, even of the same pattern), else a new copy. Returns
+        whether the pattern was the same (collective)."""
+        key = _pattern_key(A)
+        same = self._P is not None and key == self._P_key
+        if same:
+            A.copy(self._P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        else:
+            if self._P is not None:
+                self._P.destroy()
+            self._P = A.duplicate(copy=True)
+            self._P_key = key
+            self._P_nnz = _nonzeros(A)
+        return same
 
 
 def _nonzeros(A: PETSc.Mat) -> float:
