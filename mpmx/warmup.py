@@ -67,7 +67,7 @@ def warm_smoother_matrix() -> None:
     from mpmx.fem.near_couplings import near_couplings
 
     indptr = np.arange(0, 37, 6, dtype=np.int32)
-    near_couplings(indptr, np.tile(np.arange(6, dtype=np.int32), 6), np.array([[0, 0, 0], [1, 0, 0]]))
+    near_couplings(indptr, np.tile(np.arange(6, dtype=np.int32), 6), np.array([[0, 0, 0], [1, 0, 0]]), 0)
 
 
 if __name__ == "__main__":

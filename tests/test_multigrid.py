@@ -137,7 +137,8 @@ def _laplace_system(n: int, coefficient: np.ndarray, wide: bool = False):
     C = sp.diags(np.sqrt(coefficient))
     K = sp.kron(C @ L @ C + 1e-3 * sp.identity(m**3), sp.identity(3), format="csr")
     A = PETSc.Mat().createAIJ(size=K.shape, csr=(K.indptr.astype(PETSc.IntType),
-                                                K.indices.astype(PETSc.IntType), K.data))
+                                                K.indices.astype(PETSc.IntType), K.data),
+                              comm=PETSc.COMM_SELF)
     A.assemble()
     b = A.createVecLeft()
     b.array[:] = np.random.default_rng(0).normal(size=K.shape[0])
@@ -264,9 +265,16 @@ def test_the_finest_smoother_keeps_the_couplings_of_neighbour_nodes():
     expected = np.where(near, dense, 0.0)
     assert 0 < np.count_nonzero(expected) < np.count_nonzero(dense)
     for kernel in (near_couplings, near_couplings_numpy):
-        indptr, kept = kernel(M.indptr.astype(np.int32), M.indices.astype(np.int32), ijk)
+        indptr, kept = kernel(M.indptr.astype(np.int32), M.indices.astype(np.int32), ijk, 0)
         got = sp.csr_matrix((M.data[kept], M.indices[kept], indptr), shape=M.shape).toarray()
         assert np.array_equal(got, expected)
+        # two ranks' rows (global columns), the second's from global row `cut`: the same entries
+        cut = 3 * 17
+        first, second = M[:cut], M[cut:]
+        indptr0, kept0 = kernel(first.indptr.astype(np.int32), first.indices.astype(np.int32), ijk, 0)
+        indptr1, kept1 = kernel(second.indptr.astype(np.int32), second.indices.astype(np.int32), ijk, cut)
+        assert np.array_equal(np.r_[kept0, kept1 + first.nnz], kept)
+        assert np.array_equal(np.r_[indptr0[:-1], indptr1 + indptr0[-1]], indptr)
 
 
 def _wide_system(n: int, scale: float):
@@ -287,7 +295,8 @@ def _wide_system(n: int, scale: float):
     S = np.array([[2.0, 0.5, 0.0], [0.5, 2.0, 0.5], [0.0, 0.5, 2.0]])  # couples the components
     K = sp.kron(C @ (L + 0.1 * (B @ B) / 11.0**3) @ C + 1e-3 * sp.identity(m**3), S, format="csr")
     A = PETSc.Mat().createAIJ(size=K.shape, csr=(K.indptr.astype(PETSc.IntType),
-                                                K.indices.astype(PETSc.IntType), K.data))
+                                                K.indices.astype(PETSc.IntType), K.data),
+                              comm=PETSc.COMM_SELF)
     A.assemble()
     b = A.createVecLeft()
     b.array[:] = rng.normal(size=K.shape[0])

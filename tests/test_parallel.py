@@ -174,6 +174,46 @@ def test_geometric_multigrid_on_2_ranks_gives_the_serial_answer(tmp_path):
     assert two["krylov_iterations"] <= 1.25 * serial["krylov_iterations"], (two, serial)
 
 
+def test_the_near_couplings_smoother_on_2_and_3_ranks():
+    """tests/mpi/near_smoother.py: under mpirun the finest smoother's additive Schwarz blocks
+    are those of the near couplings (a quarter of the wide pattern's entries), made once per
+    pattern, and cg-gmg still solves each matrix to 1e-9 of scipy's answer, in as many Krylov
+    iterations as in serial (8 for the two solves on 1, 2 and 3 ranks)."""
+    for n in (2, 3):
+        ok, iterations, share = mpirun(n, HERE / "near_smoother.py").stdout.split()
+        assert ok == "OK" and int(iterations) <= 10 and 0.2 < float(share) < 0.3, (n, iterations, share)
+
+
+def pressed_sphere(d):
+    """bench/newton_cost.py's sphere on 10^3 cells (3,993 dofs): meshes/sphere.stl pressed
+    0.03 m in 3 increments into a Hencky block on rollers, cg-gmg. Its GIMPs straddle cell
+    faces in all three directions (a wide pattern: the finest smoother takes the near
+    couplings)."""
+    d["Mesh"].update({"domain size x": 1.0, "domain size y": 1.0, "domain size z": 1.0, "dx refined": 0.1})
+    d["Initial GIMP distribution"] = {"Initial GIMP distribution x": 1.0, "Initial GIMP distribution y": 1.0,
+                                      "Initial GIMP distribution z": 0.8}
+    d["Boundary conditions"] = {p: "roller" for p in ("neg x-plane", "pos x-plane", "neg y-plane",
+                                                      "pos y-plane", "neg z-plane")}
+    d["Material"] = {"number of layers": 1, "layers": [{"type": "Hencky",
+                     "assigned material properties": {"E": 1.0e6, "nu": 0.3}}]}
+    d["Rigid body"] = {"geometry": "sphere.stl", "prescribed displacement z": -0.03, "normal penalty factor": 50}
+    d["Solver"] = {"solve type": "static", "number of increments": 3, "linear solver": "cg-gmg"}
+    d["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+
+
+def test_pressed_sphere_with_the_near_smoother_on_2_ranks(tmp_path):
+    """The finest smoother on the near couplings, in serial (one ICC(0)) and on 2 ranks
+    (additive Schwarz blocks of it, GMRES): the same forces and positions and Newton
+    iterations, about as many Krylov iterations."""
+    res = run_all(tmp_path, pressed_sphere, (1, 2))
+    scale = np.abs(res[1]["body_forces"]).max()
+    np.testing.assert_allclose(res[2]["body_forces"], res[1]["body_forces"], rtol=1e-8, atol=1e-9 * scale)
+    np.testing.assert_allclose(res[2]["x"], res[1]["x"], rtol=0, atol=1e-10)
+    assert [len(e) for e in res[2]["errors"]] == [len(e) for e in res[1]["errors"]]
+    serial, two = res[1]["solver"], res[2]["solver"]
+    assert two["krylov_iterations"] <= 1.5 * serial["krylov_iterations"], (two, serial)
+
+
 def test_restart_on_two_ranks_is_bit_for_bit(tmp_path):
     def edit(d):
         larger_variant(d)

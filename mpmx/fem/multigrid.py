@@ -216,7 +216,7 @@ class KeptLevels:
         self.made = False  # whether the KSP holds levels
         self.key = None  # the pattern they were made for (None: make new ones)
         self.fine = None  # the kept matrix they were made on (the caller's)
-        self.smoother = None  # serial: the finest smoother's matrix (near couplings), the kept
+        self.smoother = None  # the finest smoother's matrix (near couplings), the kept
         self.smoother_key = None  # matrix's pattern it was made for, its CSR pattern (indptr,
         self.smoother_pattern = self.smoother_kept = None  # indices), its entries' positions there
 
@@ -236,24 +236,28 @@ class KeptLevels:
         self.made, self.key, self.fine = True, key, fine
 
     def attach_smoother(self, ksp, fine, key) -> None:
-        """In serial, after :meth:`prepare`: the finest smoother factorises only the couplings of
-        nodes at most one cell apart of the kept matrix ``fine`` (pattern ``key``;
+        """After :meth:`prepare`: the finest smoother factorises only the couplings of nodes at
+        most one cell apart of the kept matrix ``fine`` (pattern ``key``;
         :mod:`mpmx.fem.near_couplings`), the whole ``fine`` its operator, where those are at
-        most :data:`SMOOTHER_MAX_KEPT` of the entries (decided once per pattern); that matrix's
-        values are redone in place for a matrix of the same pattern, as ``fine``'s are (PETSc
-        then redoes only the numbers of its factorisation). Otherwise, under mpirun (additive
-        Schwarz) and on a single level (the LU of the coarsest) the smoother has the whole
-        matrix. (The Galerkin coarse matrices are then made of both: a second product per
-        level, which the 32^3 cube's matrices, 65 % or more near couplings, did not repay: 4
-        set-ups 3.5 s instead of 1.7 s, 22 CG iterations instead of 13.)"""
+        most :data:`SMOOTHER_MAX_KEPT` of the entries (decided once per pattern, on all ranks
+        together); that matrix's values are redone in place for a matrix of the same pattern,
+        as ``fine``'s are (PETSc then redoes only the numbers of its factorisation). Under
+        mpirun each rank's additive Schwarz block is then that matrix's. Otherwise, and on a
+        single level (the LU of the coarsest), the smoother has the whole matrix. (The
+        Galerkin coarse matrices are then made of both: a second product per level, which the
+        32^3 cube's matrices, 65 % or more near couplings, did not repay: 4 set-ups 3.5 s
+        instead of 1.7 s, 22 CG iterations instead of 13.) Collective."""
+        from petsc4py import PETSc
+
         pc = ksp.getPC()
-        if self.comm.size > 1 or pc.getMGLevels() < 2:
+        if pc.getMGLevels() < 2:
             return
         finest = pc.getMGSmoother(pc.getMGLevels() - 1)
         if key is None or key != self.smoother_key:  # a new pattern: is the filter worth it?
             self._drop_smoother()
             self.smoother_key = key
-            if fine.getInfo()["nz_used"] * SMOOTHER_MAX_KEPT > NEAR_PER_ROW * fine.getSize()[0]:
+            entries = fine.getInfo(PETSc.Mat.InfoType.GLOBAL_SUM)["nz_used"]
+            if entries * SMOOTHER_MAX_KEPT > NEAR_PER_ROW * fine.getSize()[0]:
                 self._make_smoother(fine)
         elif self.smoother is not None:  # the same pattern: its values redone in place
             data = fine.getValuesCSR()[2]
@@ -262,16 +266,19 @@ class KeptLevels:
         finest.setOperators(fine, fine if self.smoother is None else self.smoother)
 
     def _make_smoother(self, fine) -> None:
-        """The near couplings of ``fine`` as a new AIJ matrix, with their positions in its
-        entries for the later matrices of its pattern; none when they are more than
-        :data:`SMOOTHER_MAX_KEPT` of its entries."""
+        """The near couplings of ``fine`` as a new AIJ matrix (each rank its rows), with their
+        positions in its entries for the later matrices of its pattern; none when they are
+        more than :data:`SMOOTHER_MAX_KEPT` of its entries over all ranks (collective)."""
+        from mpi4py import MPI
         from petsc4py import PETSc
 
         from mpmx.fem.near_couplings import smoother_pattern
 
-        indptr, indices, data = fine.getValuesCSR()
-        near_indptr, kept = smoother_pattern(indptr, indices, self.hierarchy.block_ijk)
-        if kept.size > SMOOTHER_MAX_KEPT * indices.size:
+        indptr, indices, data = fine.getValuesCSR()  # this rank's rows, global columns
+        row0 = fine.getOwnershipRange()[0]
+        near_indptr, kept = smoother_pattern(indptr, indices, self.hierarchy.block_ijk, row0)
+        counts = self.comm.allreduce(np.array([kept.size, indices.size], dtype=np.int64), op=MPI.SUM)
+        if counts[0] > SMOOTHER_MAX_KEPT * counts[1]:
             return
         self.smoother_pattern, self.smoother_kept = (near_indptr, indices[kept]), kept
         self.smoother = PETSc.Mat().createAIJ(size=fine.getSizes(), csr=(*self.smoother_pattern, data[kept]),

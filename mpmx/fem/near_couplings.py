@@ -18,16 +18,17 @@ import numpy as np
 from mpmx.compiled import _njit
 
 
-def near_couplings_numpy(indptr: np.ndarray, indices: np.ndarray,
-                         block_ijk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The entries of the CSR pattern (``indptr``, ``indices``; 3 dofs per node block) that
-    couple grid blocks whose structured indices ``block_ijk`` ((grid blocks, 3)) differ by at
-    most one along every axis; rows and columns past the grid's blocks (a free rigid body's
-    dofs) keep every entry. Returns the new indptr and the positions of the kept entries (the
-    new matrix's indices and values are ``indices[kept]``, ``data[kept]``)."""
+def near_couplings_numpy(indptr: np.ndarray, indices: np.ndarray, block_ijk: np.ndarray,
+                         row0: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The entries of the CSR pattern (``indptr``, ``indices``: a rank's rows, from global row
+    ``row0``, with global columns; 3 dofs per node block) that couple grid blocks whose
+    structured indices ``block_ijk`` ((global grid blocks, 3)) differ by at most one along
+    every axis; rows and columns past the grid's blocks (a free rigid body's dofs) keep every
+    entry. Returns the new indptr and the positions of the kept entries (the new matrix's
+    indices and values are ``indices[kept]``, ``data[kept]``)."""
     n_blocks = block_ijk.shape[0]
-    rows = np.repeat(np.arange(indptr.size - 1), np.diff(indptr))
-    br, bc = rows // 3, indices // 3
+    rows = np.repeat(np.arange(indptr.size - 1), np.diff(indptr))  # local
+    br, bc = (rows + row0) // 3, indices // 3
     keep = np.ones(indices.size, dtype=bool)
     grid = np.flatnonzero((br < n_blocks) & (bc < n_blocks))
     far = np.abs(block_ijk[br[grid]] - block_ijk[bc[grid]]).max(axis=1) > 1
@@ -38,14 +39,14 @@ def near_couplings_numpy(indptr: np.ndarray, indices: np.ndarray,
 
 
 @_njit
-def near_couplings(indptr, indices, block_ijk):
+def near_couplings(indptr, indices, block_ijk, row0):
     """Compiled twin of :func:`near_couplings_numpy` (the same arrays)."""
     n_rows, n_blocks = indptr.size - 1, block_ijk.shape[0]
     new_indptr = np.zeros(n_rows + 1, dtype=indptr.dtype)
     kept = np.empty(indices.size, dtype=np.int64)
     m = 0
     for r in range(n_rows):
-        br = r // 3
+        br = (r + row0) // 3
         for e in range(indptr[r], indptr[r + 1]):
             bc = indices[e] // 3
             if br < n_blocks and bc < n_blocks:
@@ -58,10 +59,10 @@ def near_couplings(indptr, indices, block_ijk):
     return new_indptr, kept[:m]
 
 
-def smoother_pattern(indptr: np.ndarray, indices: np.ndarray,
-                     block_ijk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def smoother_pattern(indptr: np.ndarray, indices: np.ndarray, block_ijk: np.ndarray,
+                     row0: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """:func:`near_couplings`, or its numpy twin without numba (``MPMX_COMPILED=0``)."""
     from mpmx import compiled
 
     kernel = near_couplings if compiled.enabled() else near_couplings_numpy
-    return kernel(indptr, indices, block_ijk)
+    return kernel(indptr, indices, block_ijk, int(row0))
