@@ -73,6 +73,23 @@ class RunLog:
     def storage_done(self) -> None:
         self.line(" ... complete")
 
+    def solver_summary(self, solver: dict, increments: int, iterations: int) -> None:
+        """One line on the run's Newton iterations and linear solves (``solver``: the
+        :class:`mpmx.fem.SolverStats` as a dict, with its ``kind``)."""
+        from mpmx.solver_model import GEOMETRIC, ITERATIVE
+
+        kind = solver["kind"]
+        made = ("multigrid set-ups" if kind in GEOMETRIC else "AMG set-ups" if kind in ITERATIVE
+                else "factorisations")
+        parts = [f"{solver['factorizations']} {made} {solver['factor_time']:.2f} s"]
+        if solver.get("numeric_only"):
+            parts[0] += f" ({solver['numeric_only']} numeric only)"
+        if solver.get("krylov_iterations"):
+            parts.append(f"{solver['krylov_iterations']} Krylov iterations")
+        retried = " (retried increments included)" if solver["solves"] > iterations else ""
+        self.line(f"Newton: {iterations} iterations in {increments} increments; linear solver "
+                  f"{kind}: {solver['solves']} solves{retried} {solver['time']:.2f} s, " + ", ".join(parts))
+
     def complete(self, wall_time: float) -> None:
         self.line()
         self.line(f"Simulation complete! ({wall_time:.2f} s)")

@@ -427,5 +427,6 @@ def _simulate(config: dict, output_dir, quiet: bool, comm, restart, progress=Non
     result.wall_time = time.perf_counter() - wall0
     result.timings = dict(model.timer.totals, setup=model.background.setup_time)
     result.solver = dict(solver.stats.as_dict(), kind=solver.kind, trace=list(solver.stats.trace))
+    log.solver_summary(result.solver, len(history), sum(h.iterations for h in history))
     log.complete(result.wall_time)
     return result

@@ -82,3 +82,20 @@ def test_cli_on_a_pty_and_on_a_pipe(tmp_path):
     assert b"increment 4/4" in b"".join(chunks)
     piped = subprocess.run(cmd, capture_output=True, env=env, timeout=600)
     assert piped.returncode == 0 and b"increment 4/4" not in piped.stderr + piped.stdout
+
+
+def test_the_log_ends_with_what_newton_and_the_linear_solver_did(tmp_path, capsys):
+    """Before 'Simulation complete!': the Newton iterations, the increments and the linear
+    solver's solves, factorisations (numeric only ones) and times, as the result holds them."""
+    import re
+
+    res = mpmx.run(write_input(tmp_path), output_dir=tmp_path / "out")
+    lines = capsys.readouterr().out.splitlines()
+    end = max(i for i, line in enumerate(lines) if line.startswith("Simulation complete!"))
+    summary = next(line for line in reversed(lines[:end]) if line)
+    s = res.solver
+    iterations = sum(h.iterations for h in res.increments)
+    expected = (rf"Newton: {iterations} iterations in {len(res.increments)} increments; linear solver "
+                rf"mumps: {s['solves']} solves \S+ s, {s['factorizations']} factorisations \S+ s"
+                rf" \({s['numeric_only']} numeric only\)$")
+    assert s["numeric_only"] > 0 and re.match(expected, summary), summary
