@@ -1,0 +1,123 @@
+"""Does the answer depend on the number of load increments? The final rigid-body force of a
+case solved in 3, 6, 12 and 24 increments (exact MUMPS steps), with the GIMP contact corners as
+mpmx places them (the axis-aligned box x_p +/- l_p) and, with ``--convected``, an experiment:
+the corners of each GIMP's initial box convected by its deformation gradient, x_p + F_p (l0_p
+* s_c) (CPDI's domain corners), patched into the broad phase (not mpmx's behaviour).
+
+Cases: ``sphere`` (meshes/sphere.stl pressed 0.03 m into a Hencky block on 10^3 cells:
+tests/test_parallel.py's ``pressed_sphere``), ``tutorial`` (examples/contact_cube: a flat
+cube pressing a block, 1D), ``footing`` (examples/strip_footing pressed 0.012 m, a quarter of
+its travel: von Mises, F-bar, a rough footing).
+
+Run: .venv/bin/python bench/increment_dependence.py [--cases sphere tutorial footing]
+     [--increments 3 6 12 24] [--convected]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def case_input(case: str, folder: Path) -> dict:
+    sys.path.insert(0, str(ROOT / "tests"))
+    if case == "sphere":
+        from conftest import TUTORIAL
+        from test_parallel import pressed_sphere
+
+        data = json.loads(TUTORIAL.read_text())
+        pressed_sphere(data)
+        return data
+    name = {"tutorial": "contact_cube", "footing": "strip_footing"}[case]
+    data = json.loads((ROOT / "examples" / name / "input_data.json").read_text())
+    for stl in (ROOT / "examples" / name).glob("*.stl"):
+        (folder / stl.name).write_bytes(stl.read_bytes())
+    if case == "footing":
+        data["Rigid body"]["prescribed displacement z"] = -0.012
+    return data
+
+
+def convect_corners() -> None:
+    """The experiment: the broad phase's corners moved to x_p + F_p (l0_p * s_c)."""
+    import numpy as np
+
+    import mpmx.simulation as sim
+    from mpmx.contact import penalty
+
+    search = sim.contact_search
+
+    def contact_search(model, t_end, dt, placed=None):
+        corners = search(model, t_end, dt, placed)
+        if corners is None:
+            return corners
+        st, grid = model.state, model.grid
+        s = penalty.CORNER_SIGNS[corners.key % 8]
+        X = st.x[corners.owner] + np.einsum("cij,cj->ci", st.F[corners.owner], st.l0[corners.owner] * s)
+        ijk, xi = grid.locate(X)
+        corners.N = penalty.q1_basis(xi, grid.h)[0]
+        corners.X, corners.cell, corners.nodes = X, grid.cell_id(ijk), grid.cell_nodes(ijk)
+        return corners
+
+    sim.contact_search = contact_search
+
+
+def worker(path: str, convected: str, out: str) -> None:
+    import numpy as np
+
+    import mpmx
+
+    if convected == "1":
+        convect_corners()
+    try:
+        res = mpmx.run(path, quiet=True)
+        force = np.asarray(res.increments[-1].body_forces[0]).tolist()
+        result = {"force": force, "iterations": sum(h.iterations for h in res.increments)}
+    except (mpmx.errors.SolverError, mpmx.errors.InputError) as error:
+        result = {"error": str(error).splitlines()[0][:100]}
+    Path(out).write_text(json.dumps(result))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", nargs="+", default=["sphere", "tutorial", "footing"])
+    ap.add_argument("--increments", type=int, nargs="+", default=[3, 6, 12, 24])
+    ap.add_argument("--convected", action="store_true", help="also the convected corners (experiment)")
+    ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        return worker(*args.worker)
+    folder = Path(tempfile.mkdtemp(prefix="mpmx_increments_"))
+    print(f"{'case':<9s} {'corners':<10s} {'incs':>4s} {'Newton':>6s} {'F_x [N]':>12s} {'F_z [N]':>14s} "
+          f"{'vs finest':>9s}")
+    for case in args.cases:
+        data = case_input(case, folder)
+        data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
+        data["Solver"]["linear solver"] = "mumps"
+        for convected in ([False, True] if args.convected else [False]):
+            rows = []
+            for n in args.increments:
+                data["Solver"]["number of increments"] = n
+                path = folder / f"{case}_{n}.json"
+                path.write_text(json.dumps(data))
+                out = folder / f"{case}_{n}_{int(convected)}.out.json"
+                subprocess.run([sys.executable, __file__, "--worker", str(path), str(int(convected)), str(out)],
+                               check=True, cwd=folder)
+                rows.append((n, json.loads(out.read_text())))
+            finest = next((r["force"][2] for _, r in reversed(rows) if "force" in r), None)
+            for n, r in rows:
+                label = "convected" if convected else "box"
+                if "error" in r:
+                    print(f"{case:<9s} {label:<10s} {n:4d} failed: {r['error']}")
+                    continue
+                rel = r["force"][2] / finest - 1.0 if finest else float("nan")
+                print(f"{case:<9s} {label:<10s} {n:4d} {r['iterations']:6d} {r['force'][0]:12.3f} "
+                      f"{r['force'][2]:14.4f} {100 * rel:+8.2f}%", flush=True)
+
+
+if __name__ == "__main__":
+    main()
