@@ -1,8 +1,12 @@
 """Does the answer depend on the number of load increments? The final rigid-body force of a
 case solved in 3, 6, 12 and 24 increments (exact MUMPS steps), with the GIMP contact corners as
-mpmx places them (the axis-aligned box x_p +/- l_p) and, with ``--convected``, an experiment:
-the corners of each GIMP's initial box convected by its deformation gradient, x_p + F_p (l0_p
-* s_c) (CPDI's domain corners), patched into the broad phase (not mpmx's behaviour).
+mpmx places them (the axis-aligned box x_p +/- l_p) and two experiments patched into the broad
+phase and the point update (not mpmx's behaviour): ``--convected``, the corners of each GIMP's
+initial box convected by its deformation gradient, x_p + F_p (l0_p * s_c) (CPDI's domain
+corners); ``--tracked``, the corners tracked as material points: made as the box once, then
+moved at the end of each step by the grid's displacement at their position (so that the shared
+corners of neighbouring GIMPs stay shared). The experiments are serial and on the uniform grid
+only, and their corners are not in checkpoints.
 
 Cases: ``sphere`` (meshes/sphere.stl pressed 0.03 m into a Hencky block on 10^3 cells:
 tests/test_parallel.py's ``pressed_sphere``), ``tutorial`` (examples/contact_cube: a flat
@@ -10,7 +14,7 @@ cube pressing a block, 1D), ``footing`` (examples/strip_footing pressed 0.012 m,
 its travel: von Mises, F-bar, a rough footing).
 
 Run: .venv/bin/python bench/increment_dependence.py [--cases sphere tutorial footing]
-     [--increments 3 6 12 24] [--convected]
+     [--increments 3 6 12 24] [--convected] [--tracked]
 """
 from __future__ import annotations
 
@@ -66,13 +70,53 @@ def convect_corners() -> None:
     sim.contact_search = contact_search
 
 
-def worker(path: str, convected: str, out: str) -> None:
+def track_corners() -> None:
+    """The experiment: corners as material points, moved by the grid's displacement."""
+    import numpy as np
+
+    import mpmx.simulation as sim
+    from mpmx.contact import penalty
+
+    search, update = sim.contact_search, sim.update_points
+
+    def start(st):
+        if getattr(st, "corner_X", None) is None or st.corner_X.shape[0] != st.size:
+            st.corner_X = st.x[:, None, :] + st.l[:, None, :] * penalty.CORNER_SIGNS[None]
+
+    def contact_search(model, t_end, dt, placed=None):
+        corners = search(model, t_end, dt, placed)
+        start(model.state)
+        if corners is None:
+            return corners
+        X = model.state.corner_X[corners.owner, corners.key % 8]
+        ijk, xi = model.grid.locate(X)
+        corners.N = penalty.q1_basis(xi, model.grid.h)[0]
+        corners.X, corners.cell, corners.nodes = X, model.grid.cell_id(ijk), model.grid.cell_nodes(ijk)
+        return corners
+
+    def update_points(model, system, du, trial):
+        st = model.state
+        start(st)
+        C = st.corner_X.reshape(-1, 3)
+        ijk, xi = model.grid.locate(C)
+        N = penalty.q1_basis(xi, model.grid.h)[0]
+        block = system.local_block[model.grid.cell_nodes(ijk)]  # (8 N, 8); -1: an untouched node
+        u = np.where((block >= 0)[..., None], du[3 * np.maximum(block, 0)[..., None] + np.arange(3)], 0.0)
+        st.corner_X = (C + np.einsum("ma,mai->mi", N, u)).reshape(-1, 8, 3)
+        update(model, system, du, trial)
+
+    sim.contact_search, sim.update_points = contact_search, update_points
+
+
+def worker(path: str, corners: str, out: str) -> None:
     import numpy as np
 
     import mpmx
 
-    if convected == "1":
+    if corners == "convected":
         convect_corners()
+    elif corners == "tracked":
+        track_corners()
     try:
         res = mpmx.run(path, quiet=True)
         force = np.asarray(res.increments[-1].body_forces[0]).tolist()
@@ -87,6 +131,7 @@ def main() -> None:
     ap.add_argument("--cases", nargs="+", default=["sphere", "tutorial", "footing"])
     ap.add_argument("--increments", type=int, nargs="+", default=[3, 6, 12, 24])
     ap.add_argument("--convected", action="store_true", help="also the convected corners (experiment)")
+    ap.add_argument("--tracked", action="store_true", help="also the tracked corners (experiment)")
     ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -98,19 +143,19 @@ def main() -> None:
         data = case_input(case, folder)
         data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
         data["Solver"]["linear solver"] = "mumps"
-        for convected in ([False, True] if args.convected else [False]):
+        for kind in ["box"] + ["convected"] * args.convected + ["tracked"] * args.tracked:
             rows = []
             for n in args.increments:
                 data["Solver"]["number of increments"] = n
                 path = folder / f"{case}_{n}.json"
                 path.write_text(json.dumps(data))
-                out = folder / f"{case}_{n}_{int(convected)}.out.json"
-                subprocess.run([sys.executable, __file__, "--worker", str(path), str(int(convected)), str(out)],
+                out = folder / f"{case}_{n}_{kind}.out.json"
+                subprocess.run([sys.executable, __file__, "--worker", str(path), kind, str(out)],
                                check=True, cwd=folder)
                 rows.append((n, json.loads(out.read_text())))
             finest = next((r["force"][2] for _, r in reversed(rows) if "force" in r), None)
             for n, r in rows:
-                label = "convected" if convected else "box"
+                label = kind
                 if "error" in r:
                     print(f"{case:<9s} {label:<10s} {n:4d} failed: {r['error']}")
                     continue
