@@ -46,6 +46,16 @@ def case_input(case: str, folder: Path) -> dict:
     return data
 
 
+def _place(corners, X, grid) -> None:
+    """Move the broad phase's ``corners`` to the positions ``X`` (k, 3): their cells, nodes and
+    Q1 basis there (the numpy path of mpmx.contact.penalty.broad_phase)."""
+    from mpmx.contact import penalty
+
+    ijk, xi = grid.locate(X)
+    corners.N = penalty.q1_basis(xi, grid.h)[0]
+    corners.X, corners.cell, corners.nodes = X, grid.cell_id(ijk), grid.cell_nodes(ijk)
+
+
 def convect_corners() -> None:
     """The experiment: the broad phase's corners moved to x_p + F_p (l0_p * s_c)."""
     import numpy as np
@@ -59,12 +69,10 @@ def convect_corners() -> None:
         corners = search(model, t_end, dt, placed)
         if corners is None:
             return corners
-        st, grid = model.state, model.grid
+        st = model.state
         s = penalty.CORNER_SIGNS[corners.key % 8]
-        X = st.x[corners.owner] + np.einsum("cij,cj->ci", st.F[corners.owner], st.l0[corners.owner] * s)
-        ijk, xi = grid.locate(X)
-        corners.N = penalty.q1_basis(xi, grid.h)[0]
-        corners.X, corners.cell, corners.nodes = X, grid.cell_id(ijk), grid.cell_nodes(ijk)
+        _place(corners, st.x[corners.owner] + np.einsum("cij,cj->ci", st.F[corners.owner],
+                                                        st.l0[corners.owner] * s), model.grid)
         return corners
 
     sim.contact_search = contact_search
@@ -88,10 +96,7 @@ def track_corners() -> None:
         start(model.state)
         if corners is None:
             return corners
-        X = model.state.corner_X[corners.owner, corners.key % 8]
-        ijk, xi = model.grid.locate(X)
-        corners.N = penalty.q1_basis(xi, model.grid.h)[0]
-        corners.X, corners.cell, corners.nodes = X, model.grid.cell_id(ijk), model.grid.cell_nodes(ijk)
+        _place(corners, model.state.corner_X[corners.owner, corners.key % 8], model.grid)
         return corners
 
     def update_points(model, system, du, trial):

@@ -57,12 +57,6 @@ def run(path: Path, ranks: int, out: Path, tree: str | None) -> dict:
     return json.loads(out.read_text())
 
 
-def force_difference(a: list, b: list) -> float:
-    """Largest |F_a - F_b| / |F_b| over the increments with a force."""
-    return max((float(np.linalg.norm(np.subtract(x, y)) / np.linalg.norm(y))
-                for x, y in zip(a, b) if np.linalg.norm(y) > 0), default=0.0)
-
-
 def main() -> None:
     import newton_cost
 
@@ -93,7 +87,7 @@ def main() -> None:
                 walls[label, n] = r["wall"]
                 print(f"{case:<10s} {label:<5s} {n:5d} {r['wall']:7.1f} {r['iterations']:6d} {r['solve']:7.1f} "
                       f"{r['setup']:9.1f} {r['krylov']:6d} {r['forces'][-1][0][2]:16.6f} "
-                      f"{force_difference(r['forces'], serial['forces']):12.1e}", flush=True)
+                      f"{newton_cost.force_difference(r, serial):12.1e}", flush=True)
         for n in args.ranks:
             line = f"{case} on {n} rank(s):"
             if n != args.ranks[0]:
