@@ -22,6 +22,7 @@ from functools import cached_property
 
 import numpy as np
 
+from mpmx.contact.corners import moved_corners
 from mpmx.contact.penalty import ContactCorners, ContactState, narrow_phase
 from mpmx.contact.rigid import RigidBody
 from mpmx.fbar import FBarCells
@@ -114,6 +115,11 @@ class StepSystem:
         """Per stencil group, (n, s, 3) local dofs of each GIMP's stencil (the numpy paths; the
         compiled kernels find them from the anchor node and :attr:`local_block`)."""
         return [self.local_dofs(g.nodes) for g in self.basis.groups]
+
+    def moved_corners(self, state: GimpState, du: np.ndarray) -> np.ndarray:
+        """(N, 8, 3) the contact corners of ``state`` (the step's start) moved by the local dofs
+        ``du`` (:func:`mpmx.contact.corners.moved_corners`)."""
+        return moved_corners(self.grid, state.x, state.l, state.corners, self.local_block, du)
 
     def local_dofs(self, nodes: np.ndarray) -> np.ndarray:
         """(..., 3) local dofs of structured ``nodes`` (...)."""

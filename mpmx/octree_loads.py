@@ -12,17 +12,20 @@ from mpmx.octree import CORNERS
 from mpmx.octree_system import OctreeMesh
 
 
-def leaf_weights(mesh: OctreeMesh, points: np.ndarray, compiled: bool | None = None):
+def leaf_weights(mesh: OctreeMesh, points: np.ndarray, compiled: bool | None = None,
+                 leaf: np.ndarray | None = None):
     """The leaf holding each of ``points`` (n, 3) [m] (a point on, or just beyond, a face: the
-    leaf inside), and its Q1 weights folded through T: (n,) leaves, (n, w) free nodes (padded)
-    and (n, w) weights; ``compiled`` (default: when numba is there):
-    :func:`mpmx.octree_compiled.corner_weights`. StepFailure for a point outside the octree."""
+    leaf inside; or the given ``leaf`` (n,), extrapolated beyond it), and its Q1 weights folded
+    through T: (n,) leaves, (n, w) free nodes (padded) and (n, w) weights; ``compiled``
+    (default: when numba is there): :func:`mpmx.octree_compiled.corner_weights`. StepFailure
+    for a point outside the octree."""
     from mpmx import octree_compiled
 
     tree = mesh.tree
-    eps = 1e-12 * tree.n * tree.base_h
-    X = np.clip(points, tree.origin + eps, tree.origin + tree.n * tree.base_h - eps)
-    leaf = tree.locate(X)
+    if leaf is None:
+        eps = 1e-12 * tree.n * tree.base_h
+        X = np.clip(points, tree.origin + eps, tree.origin + tree.n * tree.base_h - eps)
+        leaf = tree.locate(X)
     if np.any(leaf < 0):
         raise StepFailure(f"{int(np.sum(leaf < 0))} GIMP corner(s) outside the octree")
     size = tree.sizes()[leaf]
@@ -40,15 +43,50 @@ def leaf_weights(mesh: OctreeMesh, points: np.ndarray, compiled: bool | None = N
     return leaf, nodes, N[:, :, 0]
 
 
-def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None,
-                      compiled: bool | None = None) -> ContactCorners | None:
+def box_corner_leaves(mesh: OctreeMesh, x: np.ndarray, l: np.ndarray) -> np.ndarray:
+    """(N, 8) the leaf of each corner of the GIMP boxes ``x +/- l`` (N, 3) (pulled into the box:
+    :func:`mpmx.octree.clipped_boxes`): where each contact corner takes its basis from (the
+    octree's rule of :mod:`mpmx.contact.corners`)."""
+    from mpmx.octree import clipped_boxes
+
+    try:
+        return clipped_boxes(mesh.tree, x, l)[2]
+    except ValueError as exc:
+        raise StepFailure(str(exc)) from None
+
+
+def corners_on_leaves(mesh: OctreeMesh, corners: ContactCorners | None, compiled: bool | None = None,
+                      state=None) -> ContactCorners | None:
     """The broad phase's corners (found on any grid) with their Q1 basis on the octree: the
-    leaf holding each corner (``cell``), its 8 nodes folded through T into free nodes
-    (``nodes`` (nc, w), padded) and weights ``N`` (nc, w) (:func:`leaf_weights`)."""
+    leaf of each corner (``cell``: that of its GIMP's box corner, :func:`box_corner_leaves`, with
+    the GIMPs' ``state``; else the leaf holding it), its 8 nodes folded through T into free
+    nodes (``nodes`` (nc, w), padded) and weights ``N`` (nc, w) (:func:`leaf_weights`)."""
     if corners is None or corners.size == 0:
         return corners
-    corners.cell, corners.nodes, corners.N = leaf_weights(mesh, corners.X, compiled)
+    leaf = None
+    if state is not None:
+        leaf = box_corner_leaves(mesh, state.x[corners.owner], state.l[corners.owner])
+        leaf = leaf[np.arange(corners.size), corners.key % 8]
+    corners.cell, corners.nodes, corners.N = leaf_weights(mesh, corners.X, compiled, leaf)
     return corners
+
+
+def moved_leaf_corners(mesh: OctreeMesh, touched: np.ndarray, x: np.ndarray, l: np.ndarray,
+                       C: np.ndarray, du: np.ndarray, chunk: int = 1 << 15) -> np.ndarray:
+    """(N, 8, 3) the contact corners ``C`` (N, 8, 3) [m] of the GIMP boxes ``x +/- l`` moved by
+    the displacement of the free nodes ``touched`` (t,) (``du`` (3 t,)), each with the folded
+    basis of its box corner's leaf (:func:`box_corner_leaves`; a node not on this rank is taken
+    as still), ``chunk`` corners at a time."""
+    leaf = box_corner_leaves(mesh, x, l).ravel()
+    P = C.reshape(-1, 3)
+    out, u = P.copy(), np.asarray(du, dtype=float).reshape(-1, 3)
+    for s in range(0, P.shape[0], chunk):
+        part = slice(s, s + chunk)
+        _, nodes, N = leaf_weights(mesh, P[part], leaf=leaf[part])
+        pos = np.clip(np.searchsorted(touched, nodes), 0, max(touched.size - 1, 0))
+        w = np.where(touched[pos] == nodes, N, 0.0) if touched.size else np.zeros_like(N)
+        out[part] += np.einsum("ka,kai->ki", w, u[pos] if u.size else np.zeros(pos.shape + (3,)))
+    return out.reshape(C.shape)
 
 
 def point_loads(mesh: OctreeMesh, touched: np.ndarray, x: np.ndarray, f: np.ndarray) -> np.ndarray:

@@ -447,7 +447,8 @@ def setup_octree_step(model, t_end: float, dt: float, log):
              + (f" ({made} from splits)" if made else ""))
     run.history.append((tree.num_leaves, mesh.num_blocks, count))
     with timer("contact"):
-        corners = collective(comm, corners_on_leaves, mesh, contact_search(model, t_end, dt, placed))
+        corners = collective(comm, corners_on_leaves, mesh, contact_search(model, t_end, dt, placed), None,
+                             model.state)
     log.contact_search()
     ghost = None
     with timer("ghost"):

@@ -306,6 +306,13 @@ class OctreeStepSystem:
         """The finest lattice (its ``h``: the refined cell size)."""
         return self.bg.grid
 
+    def moved_corners(self, state: GimpState, du: np.ndarray) -> np.ndarray:
+        """(N, 8, 3) the contact corners of ``state`` (the step's start) moved by the local dofs
+        ``du`` (:func:`mpmx.octree_loads.moved_leaf_corners`)."""
+        from mpmx.octree_loads import moved_leaf_corners
+
+        return moved_leaf_corners(self.bg, self.touched_blocks, state.x, state.l, state.corners, du)
+
     @property
     def corner_dofs(self) -> np.ndarray:
         """(nc, w, 3) the dofs of each contact corner's (padded) free nodes (as the uniform

@@ -8,6 +8,14 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+#: (8, 3) signs of a box's corners, tensor-product order (corner c at bit d of c along axis d)
+CORNER_SIGNS = 2.0 * np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)], dtype=float) - 1.0
+
+
+def box_corners(x: np.ndarray, l: np.ndarray) -> np.ndarray:
+    """(N, 8, 3) the corners x +/- l of the boxes ``x``, ``l`` (N, 3) [m]."""
+    return x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]
+
 
 @dataclass
 class GimpState:
@@ -27,6 +35,13 @@ class GimpState:
     gid: np.ndarray  # (N,) int64, global id, fixed for the whole run
     velocity: np.ndarray  # (N, 3) [m/s] (dynamic stages; zero in static ones)
     acceleration: np.ndarray  # (N, 3) [m/s^2] (dynamic stages; zero in static ones)
+    #: (N, 8, 3) the contact corners [m], material points: made as the box x +/- l (default),
+    #: then moved by the grid's displacement at the end of every step (docs/method.md)
+    corners: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.corners is None:
+            self.corners = box_corners(self.x, self.l)
 
     @property
     def size(self) -> int:
@@ -65,8 +80,10 @@ def fill_block(origin, extent, h: float, per_cell: int = 2, material: int = 0) -
 #: (name, trailing shape) of every GimpState array, in packing order
 LAYOUT = [("x", (3,)), ("X0", (3,)), ("l", (3,)), ("l0", (3,)), ("v", ()), ("v0", ()),
           ("F", (3, 3)), ("be", (3, 3)), ("sigma", (3, 3)), ("eps_p", ()), ("material", ()), ("gid", ()),
-          ("velocity", (3,)), ("acceleration", (3,))]
-WIDTH = sum(int(np.prod(shape)) for _, shape in LAYOUT)  # 50 float64 per GIMP
+          ("velocity", (3,)), ("acceleration", (3,)), ("corners", (8, 3))]
+WIDTH = sum(int(np.prod(shape)) for _, shape in LAYOUT)  # 74 float64 per GIMP
+#: the width before the corners were kept (checkpoints of earlier versions: box corners)
+WIDTH_WITHOUT_CORNERS = WIDTH - 24
 
 
 def take(state: GimpState, idx: np.ndarray) -> GimpState:
@@ -75,18 +92,22 @@ def take(state: GimpState, idx: np.ndarray) -> GimpState:
 
 
 def pack(state: GimpState) -> np.ndarray:
-    """(N, 50) float64: every array of every GIMP in one row (ids are exact below 2^53)."""
+    """(N, 74) float64: every array of every GIMP in one row (ids are exact below 2^53)."""
     n = state.size
     return np.concatenate([getattr(state, name).reshape(n, int(np.prod(shape))).astype(float)
                            for name, shape in LAYOUT], axis=1)
 
 
 def unpack(buf: np.ndarray) -> GimpState:
-    """Inverse of :func:`pack`."""
-    buf = buf.reshape(-1, WIDTH)
+    """Inverse of :func:`pack` (also of a (N, 50) row of a version without the corners: they
+    are then made as the boxes)."""
+    width = buf.shape[1] if buf.ndim == 2 and buf.shape[1] == WIDTH_WITHOUT_CORNERS else WIDTH
+    buf = buf.reshape(-1, width)
     n, out, col = buf.shape[0], {}, 0
     for name, shape in LAYOUT:
         k = int(np.prod(shape))
+        if col + k > width:
+            break
         arr = buf[:, col:col + k].reshape((n,) + shape)
         out[name] = np.rint(arr).astype(np.int64) if name in ("material", "gid") else arr.copy()
         col += k
@@ -102,7 +123,9 @@ def halve(state: GimpState, which: np.ndarray, axis: int, first_gid: int,
     deforms affinely). The first child keeps the parent's global id, the second gets
     ``first_gid``, ``first_gid + 1``, ... in the order of the parents (or ``new_gids`` (k,),
     one per parent, when given). Mass, volume, the first moment of volume and the stress
-    integral sum v sigma are conserved exactly."""
+    integral sum v sigma are conserved exactly. The children's corners: the parent's on
+    their outer side, the midpoints of the parent's edges along ``axis`` on the cut (the
+    parent's corners are a trilinear map of its box)."""
     idx = np.flatnonzero(which)
     if idx.size == 0:
         return state
@@ -117,6 +140,13 @@ def halve(state: GimpState, which: np.ndarray, axis: int, first_gid: int,
     kids.l0[:, axis] *= 0.5
     kids.v = 0.5 * kids.v
     kids.v0 = 0.5 * kids.v0
+    C = state.corners[idx]
+    bit = 1 << axis
+    low = np.array([c for c in range(8) if not c & bit])  # the corners on the - side of axis
+    mid = 0.5 * (C[:, low] + C[:, low | bit])
+    first, second = C.copy(), C.copy()
+    first[:, low | bit], second[:, low] = mid, mid
+    kids.corners = np.concatenate([first, second])
     second = first_gid + np.arange(k, dtype=np.int64) if new_gids is None else np.asarray(new_gids, np.int64)
     kids.gid = np.concatenate([state.gid[idx], second])
     keep = take(state, np.flatnonzero(~which))

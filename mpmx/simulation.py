@@ -116,7 +116,7 @@ def contact_search(model: Model, t_end: float, dt: float, placed: tuple | None =
     db, margins, motion = placed if placed is not None else place_bodies(model, t_end, dt)
     st = model.state
     corners = broad_phase(model.grid, st.x, st.l, st.gid, corner_stiffness(model, st), model.bodies,
-                          margins, db, model.friction, motion=motion)
+                          margins, db, model.friction, motion=motion, corners=st.corners)
     if model.contact_keys is not None and model.contact_keys.size:  # "first contact set":
         corners.start_set = np.isin(corners.key, model.contact_keys)  # "last converged"
     return corners
@@ -207,6 +207,7 @@ def update_points(model: Model, system: StepSystem, du: np.ndarray, trial: Trial
     from mpmx import compiled
 
     st = model.state
+    st.corners = system.moved_corners(st, du)  # the contact corners, material points (at the step's start)
     x = st.x.copy()
     for i, g in enumerate(system.basis.groups):
         if compiled.AVAILABLE:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mpmx import compiled
-from mpmx.contact import bvh, penalty
+from mpmx.contact import bvh
 from mpmx.fem import to_scipy
 from mpmx.log import RunLog
 from mpmx.simulation import setup_step
@@ -138,15 +138,17 @@ def test_stretch_diagonal_matches_numpy():
     assert np.allclose(out, ref, rtol=1e-12, atol=1e-13)
 
 
-def test_corners_near_box_matches_numpy():
-    from mpmx.contact.penalty import CORNER_SIGNS
+def test_corners_in_box_matches_numpy():
+    from mpmx.contact.corners import corners_in_box
+    from mpmx.points import box_corners
 
     rng = np.random.default_rng(6)
     x, l = rng.random((1000, 3)), 0.05 * rng.random((1000, 3))
     lo, hi = np.array([0.2, 0.1, 0.5]), np.array([0.7, 0.9, 1.0])
     out = np.empty(8000, dtype=np.int64)
-    n = penalty.corners_near_box(x, l, CORNER_SIGNS, lo, hi, out)
-    flat = (x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]).reshape(-1, 3)
+    C = box_corners(x, l)
+    n = corners_in_box(C, lo, hi, out)
+    flat = C.reshape(-1, 3)
     ref = np.flatnonzero(np.all((flat >= lo) & (flat <= hi), axis=1))
     assert 100 < n < 8000 and np.array_equal(out[:n], ref)
 

@@ -13,10 +13,11 @@ import mpmx
 ROOT = Path(__file__).resolve().parents[1]
 #: the body forces F_z [N] per increment of the coarse sphere below with exact Newton steps
 #: from zero (every corner the sphere overlaps in contact at the first iteration: main's
-#: Newton; 29 Newton iterations, 49 linear solves: increment 4 failed once and was retried
-#: with the line search)
-REFERENCE_FZ = [-584.4893462703085, -1468.5163662017635, -3447.6171317151957,
-                -6334.173367398449, -8762.054991291763, -11762.926920511673]
+#: Newton; 27 Newton iterations, 27 linear solves. With the corners remade as the GIMP boxes
+#: at every step, before they were material points, the forces were 17-32 % larger from the
+#: second increment on: -1468.5 ... -11762.9 N, in 29 iterations and 49 solves with a retry)
+REFERENCE_FZ = [-584.4893462703085, -1259.0363708731002, -2400.704166831257,
+                -4671.321044246117, -6858.468865225076, -8879.98531358382]
 
 
 def coarse_sphere(folder, **solver) -> dict:
@@ -45,9 +46,9 @@ def coarse_sphere(folder, **solver) -> dict:
 
 def test_last_contact_set_saves_iterations_on_the_sphere(tmp_path):
     """The coarse sphere from the last converged contact set: at most 22 Newton iterations
-    (3.7 per increment) and as many linear solves, against 29 and 49 from every overlapped
-    corner; the forces within 3e-3 of the reference (the faceted sphere has several penalty
-    equilibria: from the third increment on this path reaches one 2.6e-3 from it, measured)."""
+    (21 measured, 3.5 per increment) and as many linear solves, against 27 and 27 from every
+    overlapped corner; the forces within 1e-3 of the reference (the faceted sphere has several
+    penalty equilibria: from the third increment on this path reaches one 6e-4 from it, measured)."""
     data = coarse_sphere(tmp_path, **{"first contact set": "last converged"})
     path = tmp_path / "sphere.json"
     path.write_text(json.dumps(data))
@@ -56,7 +57,7 @@ def test_last_contact_set_saves_iterations_on_the_sphere(tmp_path):
     assert res.solver["solves"] <= 22
     fz = [h.contact_force[2] for h in res.increments]
     assert fz[:2] == pytest.approx(REFERENCE_FZ[:2], rel=1e-9)
-    assert fz == pytest.approx(REFERENCE_FZ, rel=3e-3)
+    assert fz == pytest.approx(REFERENCE_FZ, rel=1e-3)
     first = [h.newton_trace[0] for h in res.increments[1:]]
     final = [h.newton_trace[-1] for h in res.increments[:-1]]
     assert [a["active"] for a in first] == [b["active"] for b in final]  # the set carried over

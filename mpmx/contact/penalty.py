@@ -1,7 +1,9 @@
-"""Penalty contact with Coulomb friction at the 8 corners of every GIMP's current domain.
+"""Penalty contact with Coulomb friction at the 8 contact corners of every GIMP.
 
-Corner c of GIMP p sits at X_c = x_p + l_p * (+/-1, +/-1, +/-1) at the start of the step and moves
-with the background field: x_c = X_c + sum_v N_v(X_c) du_v. With x_bar the closest point of x_c
+Corner c of GIMP p is a material point (:mod:`mpmx.contact.corners`): made at x_p + l_p *
+(+/-1, +/-1, +/-1), it sits at X_c at the start of the step and moves with the background
+field: x_c = X_c + sum_v N_v(X_c) du_v (the Q1 basis of the cell of the GIMP's box at that
+corner), which is where the next step finds it. With x_bar the closest point of x_c
 on the rigid surface, the gap g is the exact signed distance (:mod:`mpmx.contact.features`):
 g = s |x_c - x_bar|, s = -1 inside by the angle-weighted pseudo-normal of the closest feature
 (face, edge or vertex of the triangle holding x_bar), and the outward normal is
@@ -44,14 +46,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpmx.compiled import _njit
 from mpmx.contact import clearance as clearance_module
 from mpmx.contact.clearance import Clearance, bounded_distances
+from mpmx.contact.corners import corner_basis, corner_cells, corners_in_box
 from mpmx.contact.features import SignedDistance
-from mpmx.grid import VERTEX_OFFSETS, StructuredGrid, q1_basis
-
-#: (8, 3) signs of the corners of a box, tensor-product order.
-CORNER_SIGNS = 2.0 * VERTEX_OFFSETS - 1.0
+from mpmx.grid import StructuredGrid
+from mpmx.points import CORNER_SIGNS, box_corners
 
 
 @dataclass
@@ -92,9 +92,12 @@ class ContactCorners:
 
 def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndarray,
                 stiffness: np.ndarray, bodies: list, margins: list, db: np.ndarray,
-                history: list | None = None, motion: list | None = None) -> ContactCorners:
-    """Corners of the GIMP boxes ``x +/- l`` (N, 3) within ``margins[j]`` of the bounding box of
-    ``bodies[j]``. ``stiffness`` (N,) or (n_bodies, N): the corner stiffness per unit penalty
+                history: list | None = None, motion: list | None = None,
+                corners: np.ndarray | None = None) -> ContactCorners:
+    """The GIMPs' contact corners ``corners`` (N, 8, 3) [m] (default: the corners of the boxes
+    ``x +/- l`` (N, 3)) within ``margins[j]`` of the bounding box of ``bodies[j]``, with the Q1
+    basis of the cell of their box at that corner (:mod:`mpmx.contact.corners`).
+    ``stiffness`` (N,) or (n_bodies, N): the corner stiffness per unit penalty
     factor [N/m] of each GIMP (against each body); ``db`` (n_bodies, 3): the
     bodies' translation over the step; ``history[j]``: :class:`FrictionHistory` of body j;
     ``motion[j]``: the :class:`mpmx.contact.motion.StepMotion` of a body that turns in the step
@@ -103,17 +106,16 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
     with the body (f_T,n -> dR f_T,n)."""
     from mpmx import compiled
 
+    C = box_corners(x, l) if corners is None else np.ascontiguousarray(corners, dtype=float)
     parts = []
     for j, body in enumerate(bodies):
-        if compiled.AVAILABLE:  # the same test without the (8 N, 3) corner array
+        if compiled.AVAILABLE:
             lo, hi = body.bounds
             out = np.empty(8 * x.shape[0], dtype=np.int64)
-            n = corners_near_box(np.ascontiguousarray(x), np.ascontiguousarray(l), CORNER_SIGNS,
-                                 lo - margins[j], hi + margins[j], out)
+            n = corners_in_box(C, lo - margins[j], hi + margins[j], out)
             keep = out[:n]
         else:
-            flat = (x[:, None, :] + l[:, None, :] * CORNER_SIGNS[None]).reshape(-1, 3)
-            keep = np.flatnonzero(body.near(flat, margins[j]))
+            keep = np.flatnonzero(body.near(C.reshape(-1, 3), margins[j]))
         parts.append((np.full(keep.size, j), keep))
     body_idx = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
     keep = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, dtype=np.int64)
@@ -123,14 +125,12 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
         k = keep.size
         X, cell = np.empty((k, 3)), np.empty(k, dtype=np.int64)
         nodes, N = np.empty((k, 8), dtype=np.int64), np.empty((k, 8))
-        corner_cells(keep.astype(np.int64), np.ascontiguousarray(x), np.ascontiguousarray(l),
-                     CORNER_SIGNS, np.asarray(grid.origin, dtype=float), float(grid.h),
+        corner_cells(keep.astype(np.int64), np.ascontiguousarray(x, dtype=float),
+                     np.ascontiguousarray(l, dtype=float), C, CORNER_SIGNS,
+                     np.asarray(grid.origin, dtype=float), float(grid.h),
                      np.asarray(grid.n, dtype=np.int64), X, cell, nodes, N)
     else:
-        X = x[keep // 8] + l[keep // 8] * CORNER_SIGNS[keep % 8]
-        ijk, xi = grid.locate(X)
-        N, _ = q1_basis(xi, grid.h)
-        cell, nodes = grid.cell_id(ijk), grid.cell_nodes(ijk)
+        X, cell, nodes, N = corner_basis(grid, x, l, C, keep)
     pN = np.array([b.normal_penalty for b in bodies])[body_idx]
     pT = np.array([b.tangential_penalty for b in bodies])[body_idx]
     mu = np.array([b.friction for b in bodies])[body_idx]
@@ -152,53 +152,6 @@ def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndar
     return ContactCorners(owner=owner, key=key, body=body_idx, X=X, cell=cell, nodes=nodes, N=N,
                           eps_N=pN * k, eps_T=pT * k, mu=mu, f_T_old=f_T_old, slipped=slipped,
                           db=db_c)
-
-
-# the broad phase's kernels (the numpy code of broad_phase is their twin)
-
-@_njit
-def corners_near_box(x, l, signs, lo, hi, out):
-    """Flat ids 8 p + c of the corners x_p + l_p * signs_c (8 of each of the n GIMPs) inside the
-    box [lo, hi] (3,), written to ``out`` (8 n,); returns how many."""
-    count = 0
-    for p in range(x.shape[0]):
-        for c in range(8):
-            inside = True
-            for d in range(3):
-                y = x[p, d] + l[p, d] * signs[c, d]
-                if y < lo[d] or y > hi[d]:
-                    inside = False
-                    break
-            if inside:
-                out[count] = 8 * p + c
-                count += 1
-    return count
-
-
-@_njit
-def corner_cells(keep, x, l, signs, origin, h, n, X, cell, nodes, N):
-    """For the GIMP corners ``keep`` (flat ids 8 p + c): their position ``X`` (k, 3) =
-    x_p + l_p * signs_c, the structured cell holding it ``cell`` (k,) (the rule of
-    :meth:`mpmx.grid.StructuredGrid.locate`), its nodes ``nodes`` (k, 8) and their Q1 basis at
-    the corner ``N`` (k, 8), local tensor order."""
-    m0, m1 = n[0] + 1, n[1] + 1
-    ijk = np.empty(3, dtype=np.int64)
-    xi = np.empty(3)
-    for r in range(keep.shape[0]):
-        p, c = keep[r] // 8, keep[r] % 8
-        for d in range(3):
-            y = x[p, d] + l[p, d] * signs[c, d]
-            X[r, d] = y
-            s = (y - origin[d]) / h
-            i = min(max(np.int64(np.floor(s)), 0), n[d] - 1)
-            ijk[d] = i
-            xi[d] = s - i
-        cell[r] = ijk[0] + n[0] * (ijk[1] + n[1] * ijk[2])
-        for a in range(8):
-            ox, oy, oz = a & 1, (a >> 1) & 1, (a >> 2) & 1
-            nodes[r, a] = (ijk[0] + ox) + m0 * ((ijk[1] + oy) + m1 * (ijk[2] + oz))
-            N[r, a] = ((xi[0] if ox else 1.0 - xi[0]) * (xi[1] if oy else 1.0 - xi[1])
-                       * (xi[2] if oz else 1.0 - xi[2]))
 
 
 @dataclass
