@@ -1,12 +1,11 @@
 """Does the answer depend on the number of load increments? The final rigid-body force of a
 case solved in 3, 6, 12 and 24 increments (exact MUMPS steps), with the GIMP contact corners as
-mpmx places them (the axis-aligned box x_p +/- l_p) and two experiments patched into the broad
-phase and the point update (not mpmx's behaviour): ``--convected``, the corners of each GIMP's
-initial box convected by its deformation gradient, x_p + F_p (l0_p * s_c) (CPDI's domain
-corners); ``--tracked``, the corners tracked as material points: made as the box once, then
-moved at the end of each step by the grid's displacement at their position (so that the shared
-corners of neighbouring GIMPs stay shared). The experiments are serial and on the uniform grid
-only, and their corners are not in checkpoints.
+mpmx keeps them (``tracked``: material points, made as the box once, then moved at the end of
+each step by the grid's displacement at their position, so that the shared corners of
+neighbouring GIMPs stay shared) and two experiments patched into the point update (not mpmx's
+behaviour): ``--box``, the corners remade as the axis-aligned box x_p +/- l_p after every step
+(mpmx until 25 Dec 2026); ``--convected``, remade as each GIMP's initial box convected by its
+deformation gradient, x_p + F_p (l0_p * s_c) (CPDI's domain corners).
 
 Cases: ``sphere`` (meshes/sphere.stl pressed 0.03 m into a Hencky block on 10^3 cells:
 tests/test_parallel.py's ``pressed_sphere``), ``tutorial`` (examples/contact_cube: a flat
@@ -14,7 +13,7 @@ cube pressing a block, 1D), ``footing`` (examples/strip_footing pressed 0.012 m,
 its travel: von Mises, F-bar, a rough footing).
 
 Run: .venv/bin/python bench/increment_dependence.py [--cases sphere tutorial footing]
-     [--increments 3 6 12 24] [--convected] [--tracked]
+     [--increments 3 6 12 24] [--box] [--convected]
 """
 from __future__ import annotations
 
@@ -46,71 +45,26 @@ def case_input(case: str, folder: Path) -> dict:
     return data
 
 
-def _place(corners, X, grid) -> None:
-    """Move the broad phase's ``corners`` to the positions ``X`` (k, 3): their cells, nodes and
-    Q1 basis there (the numpy path of mpmx.contact.penalty.broad_phase)."""
-    from mpmx.contact import penalty
-
-    ijk, xi = grid.locate(X)
-    corners.N = penalty.q1_basis(xi, grid.h)[0]
-    corners.X, corners.cell, corners.nodes = X, grid.cell_id(ijk), grid.cell_nodes(ijk)
-
-
-def convect_corners() -> None:
-    """The experiment: the broad phase's corners moved to x_p + F_p (l0_p * s_c)."""
+def remake_corners(kind: str) -> None:
+    """The experiments: after every step's point update the corners are remade, as the box
+    x_p +/- l_p (``box``: mpmx before the corners were material points) or as the initial box
+    carried by F, x_p + F_p (l0_p * s_c) (``convected``)."""
     import numpy as np
 
     import mpmx.simulation as sim
-    from mpmx.contact import penalty
+    from mpmx.points import CORNER_SIGNS, box_corners
 
-    search = sim.contact_search
-
-    def contact_search(model, t_end, dt, placed=None):
-        corners = search(model, t_end, dt, placed)
-        if corners is None:
-            return corners
-        st = model.state
-        s = penalty.CORNER_SIGNS[corners.key % 8]
-        _place(corners, st.x[corners.owner] + np.einsum("cij,cj->ci", st.F[corners.owner],
-                                                        st.l0[corners.owner] * s), model.grid)
-        return corners
-
-    sim.contact_search = contact_search
-
-
-def track_corners() -> None:
-    """The experiment: corners as material points, moved by the grid's displacement."""
-    import numpy as np
-
-    import mpmx.simulation as sim
-    from mpmx.contact import penalty
-
-    search, update = sim.contact_search, sim.update_points
-
-    def start(st):
-        if getattr(st, "corner_X", None) is None or st.corner_X.shape[0] != st.size:
-            st.corner_X = st.x[:, None, :] + st.l[:, None, :] * penalty.CORNER_SIGNS[None]
-
-    def contact_search(model, t_end, dt, placed=None):
-        corners = search(model, t_end, dt, placed)
-        start(model.state)
-        if corners is None:
-            return corners
-        _place(corners, model.state.corner_X[corners.owner, corners.key % 8], model.grid)
-        return corners
+    update = sim.update_points
 
     def update_points(model, system, du, trial):
-        st = model.state
-        start(st)
-        C = st.corner_X.reshape(-1, 3)
-        ijk, xi = model.grid.locate(C)
-        N = penalty.q1_basis(xi, model.grid.h)[0]
-        block = system.local_block[model.grid.cell_nodes(ijk)]  # (8 N, 8); -1: an untouched node
-        u = np.where((block >= 0)[..., None], du[3 * np.maximum(block, 0)[..., None] + np.arange(3)], 0.0)
-        st.corner_X = (C + np.einsum("ma,mai->mi", N, u)).reshape(-1, 8, 3)
         update(model, system, du, trial)
+        st = model.state
+        if kind == "box":
+            st.corners = box_corners(st.x, st.l)
+        else:
+            st.corners = st.x[:, None, :] + np.einsum("pij,pcj->pci", st.F, st.l0[:, None, :] * CORNER_SIGNS[None])
 
-    sim.contact_search, sim.update_points = contact_search, update_points
+    sim.update_points = update_points
 
 
 def worker(path: str, corners: str, out: str) -> None:
@@ -118,10 +72,8 @@ def worker(path: str, corners: str, out: str) -> None:
 
     import mpmx
 
-    if corners == "convected":
-        convect_corners()
-    elif corners == "tracked":
-        track_corners()
+    if corners in ("box", "convected"):
+        remake_corners(corners)
     try:
         res = mpmx.run(path, quiet=True)
         force = np.asarray(res.increments[-1].body_forces[0]).tolist()
@@ -135,8 +87,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="+", default=["sphere", "tutorial", "footing"])
     ap.add_argument("--increments", type=int, nargs="+", default=[3, 6, 12, 24])
+    ap.add_argument("--box", action="store_true", help="also the corners remade as the boxes (experiment)")
     ap.add_argument("--convected", action="store_true", help="also the convected corners (experiment)")
-    ap.add_argument("--tracked", action="store_true", help="also the tracked corners (experiment)")
     ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -148,7 +100,7 @@ def main() -> None:
         data = case_input(case, folder)
         data["Output Data"] = {"vtu data": "no", "vtk data": "no"}
         data["Solver"]["linear solver"] = "mumps"
-        for kind in ["box"] + ["convected"] * args.convected + ["tracked"] * args.tracked:
+        for kind in ["tracked"] + ["box"] * args.box + ["convected"] * args.convected:
             rows = []
             for n in args.increments:
                 data["Solver"]["number of increments"] = n

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpmx.assembly import StepSystem
+from mpmx.contact.penalty import RETURNS_BEFORE_HOLD
 from mpmx.gimp_element import TrialState
 from mpmx.errors import StepFailure, collective
 from mpmx.log import RunLog
@@ -134,6 +135,8 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
         log.iteration(it, err, dt, solve_time)
         trace.append(contact_changes(comm, last_contact, contact, err, factor))
         last_contact, factor = contact, None
+        if corners is not None and contact is not None:
+            corners.note_iterate(contact)
         if trace[-1]["active"] is not None and log.verbose:
             log.line(contact_line(trace[-1]))
         floor = contact_roundoff(comm, system, contact)
@@ -142,6 +145,7 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
             if err >= tol and res > 0.0:
                 log.line(f"converged to the round-off of the {getattr(system, 'roundoff_of', 'contact forces')} "
                          f"({floor:.3e} N)")
+            held_against_planes(comm, corners, log)
             K.destroy()
             return NewtonResult(du, du_local, trial, contact, errors, dist, trace)
         if initial is not None and _wandering(errors):
@@ -158,6 +162,17 @@ def newton(setup, solver, tol: float, max_iter: int, dt: float, log: RunLog,
         solve_time = time.perf_counter() - t0
     raise StepFailure(f"no convergence in {max_iter} iterations (error {errors[-1]:.3e}; "
                       f"{worst})")
+
+
+def held_against_planes(comm, corners, log: RunLog) -> None:
+    """At convergence: say how many corners were held against a face's plane because their
+    closest face kept switching (:meth:`mpmx.contact.penalty.ContactCorners.note_iterate`)
+    (collective)."""
+    held = corners.held_triangle if corners is not None and corners.held_triangle is not None else None
+    count = comm.allreduce(int(np.sum(held >= 0)) if held is not None else 0)
+    if count:
+        log.line(f"contact: {count} corner(s) held against the plane of a face (their closest face "
+                 f"switched back and forth {RETURNS_BEFORE_HOLD} times)")
 
 
 def _backtrack(du, step, state, err: float, evaluate):

@@ -122,3 +122,38 @@ def test_the_contact_trace_is_logged_only_when_verbose(tmp_path, capfd):
     assert lines[False] == []
     assert lines[True] == [f"    contact: {t['active']} corners in contact (+{t['entered']} -{t['left']}), "
                            f"{t['switched']} switched triangle or feature" for t in trace]
+
+
+def test_a_corner_cycling_between_two_faces_is_held_against_one():
+    """Under a convex edge of a faceted body the closest face of a penetrating corner jumps
+    across the edge's bisector: a corner that comes back to the face of two iterates before
+    twice is held against that face's plane (g = (x - v) . n_t, the face's normal) for the
+    rest of the step; a corner that moves on over new faces is not."""
+    import trimesh
+
+    from mpmx.contact.penalty import ContactCorners, ContactState, corner_contact
+    from mpmx.contact.rigid import RigidBody
+
+    body = RigidBody(trimesh.creation.box(extents=(1.0, 1.0, 1.0)))
+    n = 2
+    corners = ContactCorners(owner=np.arange(n), key=np.arange(n), body=np.zeros(n, dtype=int),
+                             X=np.zeros((n, 3)), cell=np.zeros(n, dtype=int), nodes=np.zeros((n, 8), dtype=int),
+                             N=np.full((n, 8), 0.125), eps_N=np.ones(n), eps_T=np.ones(n), mu=np.zeros(n),
+                             f_T_old=np.zeros((n, 3)), slipped=np.zeros(n, dtype=bool), db=np.zeros((n, 3)))
+
+    def iterate(tri):
+        state = ContactState(x=np.zeros((n, 3)), gap=-np.ones(n), normal=np.zeros((n, 3)), force=np.zeros((n, 3)),
+                             active=np.ones(n, dtype=bool), triangle=np.array(tri), body=corners.body,
+                             f_T=np.zeros((n, 3)), slip=np.zeros(n, dtype=bool), stiffness=np.zeros((n, 3, 3)),
+                             feature=np.zeros(n, dtype=int))
+        return corners.note_iterate(state)
+
+    # corner 0 cycles between the faces +x (10) and +z (4); corner 1 goes on 1, 2, 3, 1 (one return)
+    assert [iterate(t) for t in ([10, 1], [4, 2], [10, 3], [4, 1])] == [0, 0, 0, 1]
+    assert corners.held_triangle.tolist() == [4, -1]
+    x = np.array([[0.45, 0.05, 0.44], [0.0, 0.0, 0.45]])  # inside, nearer the +x face than the +z one
+    state = corner_contact(corners, x, [body])
+    assert np.allclose(body.face_normals[4], [0.0, 0.0, 1.0])
+    assert state.gap[0] == pytest.approx(-0.06, abs=1e-14)  # the held +z plane (the exact gap is -0.05)
+    assert np.allclose(state.normal[0], [0.0, 0.0, 1.0]) and state.triangle[0] == 4
+    assert state.gap[1] == pytest.approx(-0.05, abs=1e-14)  # not held: the exact closest face

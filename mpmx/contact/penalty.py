@@ -49,9 +49,14 @@ import numpy as np
 from mpmx.contact import clearance as clearance_module
 from mpmx.contact.clearance import Clearance, bounded_distances
 from mpmx.contact.corners import corner_basis, corner_cells, corners_in_box
-from mpmx.contact.features import SignedDistance
+from mpmx.contact.features import FACE, SignedDistance
 from mpmx.grid import StructuredGrid
 from mpmx.points import CORNER_SIGNS, box_corners
+
+
+#: a penetrating corner that came back this many times to the face it was on two Newton
+#: iterates before is held against its plane for the rest of the step (:meth:`ContactCorners.note_iterate`)
+RETURNS_BEFORE_HOLD = 2
 
 
 @dataclass
@@ -84,10 +89,38 @@ class ContactCorners:
     #: the corners' last closest-point queries, which prove most of them outside the body in
     #: later evaluations of the step without a query (:mod:`mpmx.contact.clearance`)
     clearance: Clearance | None = None
+    #: (nc, 2) the faces of the penetrating corners' closest points at the step's last two
+    #: Newton iterates (-1: none), (nc,) how often a corner came back to the face of two iterates
+    #: before, (nc,) the face whose plane a corner is held against (-1: none; :meth:`note_iterate`)
+    last_triangles: np.ndarray | None = None
+    returns: np.ndarray | None = None
+    held_triangle: np.ndarray | None = None
 
     @property
     def size(self) -> int:
         return self.owner.shape[0]
+
+    def note_iterate(self, contact: "ContactState") -> int:
+        """Watch the closest faces of the penetrating corners at a Newton iterate: a corner
+        that comes back to the face it was on two iterates before, :data:`RETURNS_BEFORE_HOLD`
+        times in the step, is held against that face's plane for the rest of the step. (Inside
+        a faceted body the closest face jumps across the bisector of a convex edge, and with it
+        the force's direction; a corner whose equilibrium lies on that bisector, under the apex
+        of a faceted sphere, makes Newton cycle between the two faces. Both planes give the
+        same gap on the bisector.) Returns how many corners are held."""
+        if contact.feature is None:
+            return 0
+        tri = np.where(contact.active & (contact.feature == FACE), contact.triangle, -1)
+        if self.last_triangles is None:
+            self.last_triangles = np.full((self.size, 2), -1, dtype=np.int64)
+            self.returns = np.zeros(self.size, dtype=np.int64)
+            self.held_triangle = np.full(self.size, -1, dtype=np.int64)
+        before, last = self.last_triangles[:, 0], self.last_triangles[:, 1]
+        self.returns += (tri >= 0) & (tri == before) & (tri != last)
+        hold = (self.returns >= RETURNS_BEFORE_HOLD) & (self.held_triangle < 0)
+        self.held_triangle[hold] = tri[hold]
+        self.last_triangles = np.stack([last, tri], axis=1)
+        return int(np.sum(self.held_triangle >= 0))
 
 
 def broad_phase(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, gid: np.ndarray,
@@ -311,6 +344,23 @@ def _query(x: np.ndarray, body: np.ndarray, bodies: list) -> SignedDistance:
     return out
 
 
+def held_planes(sd: SignedDistance, x: np.ndarray, body: np.ndarray, held: np.ndarray, bodies: list) -> SignedDistance:
+    """``sd`` with the corners ``held >= 0`` (nc,) measured against the plane of their held
+    triangle of their body (at its current pose): g = (x - v) . n_t, n = n_t, a face."""
+    k = np.flatnonzero(held >= 0)
+    out = SignedDistance(**{name: np.array(getattr(sd, name)) for name in sd.__dataclass_fields__})
+    for j, b in enumerate(bodies):
+        s = k[body[k] == j]
+        if s.size == 0:
+            continue
+        t = held[s]
+        n = b.face_normals[t]
+        g = np.einsum("ci,ci->c", x[s] - b.vertices[b.faces[t, 0]], n)
+        out.gap[s], out.normal[s], out.closest[s] = g, n, x[s] - g[:, None] * n
+        out.triangle[s], out.feature[s], out.edge[s], out.turning[s] = t, FACE, 0.0, False
+    return out
+
+
 def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predictor: bool = False) -> ContactState:
     """Contact state of the corners at current positions ``x`` (nc, 3) [m] (module doc)."""
     nc = corners.size
@@ -320,6 +370,8 @@ def corner_contact(corners: ContactCorners, x: np.ndarray, bodies: list, predict
     if corners.dynamic and corners.conserving and corners.gap_start is not None:
         exact = corners.gap_start < 0.0  # leaving corners' force needs their exact gap
     sd = _signed_distances(x, corners.body, bodies, corners.clearance, exact)
+    if corners.held_triangle is not None and np.any(corners.held_triangle >= 0):
+        sd = held_planes(sd, x, corners.body, corners.held_triangle, bodies)
     gap, normal = sd.gap, sd.normal
     B = sd.curvature()  # g dn/dx, zero on faces and flat features
     stiffness = np.zeros((nc, 3, 3))
