@@ -24,7 +24,7 @@ The model, in bytes (:func:`estimate`):
   iterative path takes its place, and only a run that does not fit even so is refused.
 - **mass** (a run with a ``dynamic`` stage): the consistent mass on the Newton matrix's
   pattern, as a PETSc matrix and a local copy (2 x the matrix), and its LU factor (a direct
-  solver's fill, :func:`mpmx.solver_model.solver_bytes` of ``mumps``), kept from the step's
+  solver's fill, :func:`mpmx.solver_model.factor_bytes`), kept from the step's
   projection to its GIMP update (:class:`mpmx.dynamics.newmark.MassSolver`).
 - the sum times :data:`MARGIN`.
 
@@ -111,7 +111,7 @@ def estimate(config: dict[str, Any], available: float | None = None) -> MemoryEs
     matrix = float(nnz) * BYTES_PER_NONZERO
     geometric = mesh.get("adaptivity", "none") == "none"  # the octree has no grid hierarchy
     solver = solver_model.choose(kind, n_dofs, "mumps", None, geometric=geometric).kind
-    mass = 2.0 * matrix + solver_model.solver_bytes("mumps", n_dofs) if _dynamic(config) else 0.0
+    mass = 2.0 * matrix + solver_model.factor_bytes(n_dofs) if _dynamic(config) else 0.0  # its own KSP: no kept copy
     base = state + assembly + matrix + mass
     if (available is not None and solver not in solver_model.ITERATIVE
             and MARGIN * (base + solver_model.solver_bytes(solver, n_dofs)) > available):

@@ -155,12 +155,13 @@ def matrix_bytes(n_dofs: int) -> float:
 
 
 def solver_bytes(kind: str, n_dofs: int) -> float:
-    """Bytes the linear solver ``kind`` adds to a run besides the Newton matrix: the factor
-    (direct), the factor, a kept copy of the matrix it was made from and the GMRES basis (reuse),
-    the AMG hierarchy and the Krylov basis (iterative)."""
+    """Bytes the linear solver ``kind`` adds to a run besides the Newton matrix: the factor and
+    the kept copy of the matrix it factorises (direct: numeric-only refactorisations,
+    :class:`mpmx.fem.reuse.KeptPreconditioner`), the factor, a kept copy of the matrix it was
+    made from and the GMRES basis (reuse), the AMG hierarchy and the Krylov basis (iterative)."""
     basis = KRYLOV_VECTORS * 8.0 * n_dofs
     if kind in DIRECT:
-        return factor_bytes(n_dofs)
+        return factor_bytes(n_dofs) + matrix_bytes(n_dofs)
     if kind in REUSE:
         return factor_bytes(n_dofs) + matrix_bytes(n_dofs) + basis
     return GAMG_MATRIX_COPIES * matrix_bytes(n_dofs) + basis

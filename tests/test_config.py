@@ -539,14 +539,15 @@ def test_memory_estimate_of_the_tutorial(tmp_path: Path, tutorial: dict) -> None
     # 2x2x2 cells of 0.4 m, 2 GIMPs per cell edge in a 0.8 m box: 4^3 GIMPs, 3 x 3^3 dofs
     assert (est.cells, est.n_dofs, est.n_gimps) == (8, 81, 64)
     # auto factorises every matrix of 81 dofs (MUMPS): its factor is at most dense, 81^2 entries
-    # of 10 bytes
-    expected = 1.5 * (64 * 1024 + 64 * 81 * 81 * 8 + min(81 * 375, 81 * 81) * 16 + 81 * 81 * 10)
-    assert est.solver == "mumps" and est.solver_bytes == 81 * 81 * 10
+    # of 10 bytes, and it factorises a kept copy of the matrix (12 bytes per entry: value, column)
+    matrix = min(81 * 375, 81 * 81) * 16
+    expected = 1.5 * (64 * 1024 + 64 * 81 * 81 * 8 + matrix + 81 * 81 * 10 + 81 * 81 * 12)
+    assert est.solver == "mumps" and est.solver_bytes == 81 * 81 * 10 + 81 * 81 * 12
     assert resources.estimate_memory(config) == int(expected)
     resources.check_memory(config, available=int(expected) + 1)
     with pytest.raises(InputError) as info:
         resources.check_memory(config, available=int(expected) - 1)
-    assert "linear solver mumps) needs about 0.00539 GB, this machine has 0.00539 GB available" in str(info.value)
+    assert "linear solver mumps) needs about 0.00551 GB, this machine has 0.00551 GB available" in str(info.value)
 
 
 def test_memory_counts_the_lu_fill_and_never_sends_a_direct_solver_what_does_not_fit(
