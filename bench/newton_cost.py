@@ -20,10 +20,10 @@ Newton and solver of main before the issue-15 changes: every Newton matrix facto
 for the cube), the line search only on the retry of a failed increment, no predictor. 'after'
 is this version: the linear solver given (default auto, which takes cg-gmg, geometric multigrid,
 for the sphere and the cube; the footing's factorisations take 0.1 s, auto factorises each, mumps-reuse is
-shown), its default line search (the footing's input asks for "always"), and the predictor for
-the cube (not for the sphere: its faceted contact has several equilibria a few tenths of a
-percent apart, and the predicted path reached another one: 32 instead of 43 iterations, the
-force 0.3 % off 'before' from the 4th increment on). For each run: wall
+shown), its default line search (the footing's input asks for "always") and its default
+predictor (`extrapolate` since 25 Dec 2026: on the faceted spheres, whose penalty contact has
+several equilibria within the tolerance, it reaches one 0.03-0.05 % from the start at zero's,
+so 'dF rel' there is that, not the solver's error). For each run: wall
 time, Newton iterations, linear solves and their time, factorisations (or AMG set-ups),
 Krylov iterations, peak resident memory, and the largest difference of the bodies' force
 history from 'before' (relative to that increment's force). Then, per case, the speed-up of
@@ -117,7 +117,7 @@ INPUTS = {"sphere": sphere_input, "footing": footing_input, "cube32": cube_input
 #: Solver keys of each run besides the linear solver: 'before' is main's Newton (a line search
 #: only on the retry of a failed increment, from zero), 'after' this branch's defaults
 BEFORE_SOLVER = {"line search": "on retry", "predictor": "none"}
-AFTER_SOLVER = {"sphere": {}, "footing": {}, "cube32": {"predictor": "extrapolate"}, "sphere20k": {}}
+AFTER_SOLVER = {"sphere": {}, "footing": {}, "cube32": {}, "sphere20k": {}}
 
 
 def baseline_input(data: dict) -> dict:

@@ -98,7 +98,8 @@ def test_geometric_multigrid_gives_the_direct_answer(tmp_path):
         for a, b in zip(res.summary.values(), ref.summary.values()):
             assert a == pytest.approx(b, rel=1e-8), (kind, res.summary, ref.summary)
         assert res.solver["krylov_iterations"] <= 10 * res.solver["solves"], res.solver
-    assert results["cg-gmg"].solver["factorizations"] == results["cg-gmg"].solver["solves"] == 4
+    # a multigrid set-up per solve, in both increments (3 solves from the predicted start, 4 from zero)
+    assert results["cg-gmg"].solver["factorizations"] == results["cg-gmg"].solver["solves"] >= 3
 
 
 def test_geometric_multigrid_on_the_octree_is_amg(tmp_path):

@@ -74,8 +74,10 @@ def assert_same(res, ref):
         for x, y in zip(e, f):
             if y > 1e-10:  # the final errors are round-off
                 # the ranks sum in another order: a round-off of about 1e-12 in the errors
-                # (the larger block's third error, 6.9e-7, is 1.1e-12 apart on an AMD EPYC)
-                assert abs(x - y) <= 1e-6 * y + 1e-11, (e, f)
+                # (the larger block's third error, 6.9e-7, is 1.1e-12 apart on an AMD EPYC);
+                # the predicted start carries the previous increment's last round-off (its
+                # final errors 3.8e-12 and 4.7e-12), 1.2e-11 in the tutorial's second error
+                assert abs(x - y) <= 1e-6 * y + 3e-11, (e, f)
 
 
 @pytest.mark.parametrize("case", ["tutorial", "larger"])

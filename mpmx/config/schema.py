@@ -346,21 +346,20 @@ SCHEMA: dict[str, Key] = {
                               "tolerance (docs/method.md); plastic flow or friction that makes "
                               "plain Newton cycle (examples/strip_footing) wants `always`.",
                               ("on retry", "auto", "always"), "on retry"),
-        "predictor": choice("Where each increment's Newton iterations start. `extrapolate`: "
-                            "from the previous converged increment's nodal displacement "
+        "predictor": choice("Where each increment's Newton iterations start. `extrapolate` (the "
+                            "default): from the previous converged increment's nodal displacement "
                             "increment scaled by the ratio of the increments (within a stage; "
                             "the first increment of a stage starts from zero), taken only when "
                             "its residual is smaller than at zero (one more residual "
                             "evaluation per increment); an increment that fails from the "
-                            "prediction is retried from zero. For monotone loading of elastic "
-                            "bodies (the sphere of bench/newton_cost.py: 32 Newton iterations "
-                            "instead of 43; the issue's icosphere: 29 instead of 44); frictional sliding and plastic collapse gain "
-                            "little or nothing. Where contact has several equilibria within "
-                            "the tolerance (a faceted body) it can reach another one than a "
-                            "start from zero (the sphere: 0.3 % apart, the icosphere 1 %; "
-                            "docs/method.md, docs/performance.md). "
-                            "`none`: from zero.",
-                            ("none", "extrapolate"), "none"),
+                            "prediction, or wanders from it, is retried from zero. The issue's "
+                            "icosphere (bench/newton_cost.py): 23 Newton iterations in 6 increments "
+                            "instead of 36; frictional sliding and plastic collapse gain little. "
+                            "Where contact has several equilibria within the tolerance (a faceted "
+                            "body) it can reach another one than a start from zero (the spheres "
+                            "of bench/newton_cost.py: 0.03-0.05 % apart; docs/performance.md). "
+                            "`none`: from zero (mpmx before 25 Dec 2026).",
+                            ("none", "extrapolate"), "extrapolate"),
         "first contact set": choice("Which GIMP corners are in contact at the first Newton "
                                     "iterate of an increment (at zero or at the predictor's "
                                     "start). `penetrating`: every corner inside a rigid body. "
