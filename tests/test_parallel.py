@@ -217,9 +217,15 @@ def test_pressed_sphere_with_the_near_smoother_on_2_ranks(tmp_path):
 
 
 def test_restart_on_two_ranks_is_bit_for_bit(tmp_path):
+    """A restart on 2 ranks finishes as the uninterrupted run, bit for bit. With the multigrid
+    solver: parallel MUMPS schedules its tasks by the ranks' load at run time, so that two
+    identical mpirun runs with the exact direct solver differ at round-off now and then (2 of
+    16 runs of this case on 2 ranks, 25 Dec 2026: 2e-12 in one Newton error, 5e-15 of sigma_zz;
+    cg-gmg: 16 of 16 the same)."""
     def edit(d):
         larger_variant(d)
         d["Output Data"]["checkpoint every"] = 2
+        d["Solver"]["linear solver"] = "cg-gmg"
     inp = write_input(tmp_path, edit)
     mpirun(2, HERE / "run_case.py", inp, tmp_path / "full", tmp_path / "full.json")
     shutil.copytree(tmp_path / "full", tmp_path / "again")
