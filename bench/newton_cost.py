@@ -19,8 +19,8 @@ one before issue 13, so its forces differ from the others' by that). 'before' is
 Newton and solver of main before the issue-15 changes: every Newton matrix factorised (cg-gamg
 for the cube), the line search only on the retry of a failed increment, no predictor. 'after'
 is this version: the linear solver given (default auto, which takes cg-gmg, geometric multigrid,
-for the sphere and the cube; the footing's factorisations take 0.1 s, auto factorises each, mumps-reuse is
-shown), its default line search (the footing's input asks for "always") and its default
+for the sphere and the cube, and factorises each of the footing's matrices, numerically only
+within an increment), its default line search (the footing's input asks for "always") and its default
 predictor (`extrapolate` since 25 Dec 2026: on the faceted spheres, whose penalty contact has
 several equilibria within the tolerance, it reaches one 0.03-0.05 % from the start at zero's,
 so 'dF rel' there is that, not the solver's error). For each run: wall
@@ -34,7 +34,7 @@ only comparable within a case.
 
 Run: .venv/bin/python bench/newton_cost.py [--cases sphere footing cube32] [--baseline TREE]
      [--baseline-python PY] [--before sphere=mumps] [--after sphere=mumps-reuse]
-     [--after-solver CASE=JSON]
+     [--after-solver CASE=JSON] [--repeat N]
 
 The base of 24 Dec 2026 ran in a venv of its own: /usr/bin/python3 -m venv
 --system-site-packages V; V/bin/pip install --no-deps -e TREE; V/bin/pip install trimesh==4.5.3
@@ -56,8 +56,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ("sphere", "footing", "cube32", "sphere20k")
 BEFORE = {"sphere": "mumps", "footing": "mumps", "cube32": "cg-gamg", "sphere20k": "mumps"}
-#: auto, except the footing: auto factorises each of its matrices (2,142 dofs: 0.1 s)
-AFTER = {"sphere": "auto", "footing": "mumps-reuse", "cube32": "auto", "sphere20k": "auto"}
+#: the default everywhere (the footing's auto factorises each of its matrices, numerically only
+#: within an increment; --after footing=mumps-reuse keeps a factorisation for GMRES instead)
+AFTER = {"sphere": "auto", "footing": "auto", "cube32": "auto", "sphere20k": "auto"}
 
 
 def sphere_input(folder: Path) -> Path:
@@ -203,6 +204,16 @@ def force_difference(a: dict, b: dict) -> float:
     return worst
 
 
+def fastest(tries: list) -> dict | None:
+    """The run of ``tries`` with the lowest wall time, with the wall times of all of them
+    (``walls``), or None for no runs."""
+    if not tries:
+        return None
+    best = dict(min(tries, key=lambda r: r["wall"]))
+    best["walls"] = sorted(r["wall"] for r in tries)
+    return best
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cases", nargs="+", default=list(CASES[:3]), choices=CASES)
@@ -219,6 +230,10 @@ def main(argv=None) -> None:
                     help="the interpreter of the 'base' runs (default this one): e.g. a venv with "
                          "the base tree installed and trimesh 4.5.3, whose closest-point queries "
                          "(the base's contact search) are 1.6x faster than trimesh 5.2.5's")
+    ap.add_argument("--repeat", type=int, default=1, metavar="N",
+                    help="run each case's runs N times, interleaved (base, before, after, base, "
+                         "...), and report the fastest of each with the spread of the wall times "
+                         "(the VM's noise: the same run took 12.9 s and 21.7 s minutes apart)")
     ap.add_argument("--worker", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -231,10 +246,14 @@ def main(argv=None) -> None:
         folder = Path(tmp)
         for case in args.cases:
             path = INPUTS[case](folder)
-            base = (run(path, "base", folder, tree=args.baseline, python=args.baseline_python)
-                    if args.baseline else None)
-            ref = run(path, before[case], folder, BEFORE_SOLVER)
-            new = run(path, after[case], folder, after_solver[case])
+            tries = {"base": [], "before": [], "after": []}
+            for _ in range(max(args.repeat, 1)):
+                if args.baseline:
+                    tries["base"].append(run(path, "base", folder, tree=args.baseline,
+                                             python=args.baseline_python))
+                tries["before"].append(run(path, before[case], folder, BEFORE_SOLVER))
+                tries["after"].append(run(path, after[case], folder, after_solver[case]))
+            base, ref, new = (fastest(tries[k]) for k in ("base", "before", "after"))
             results[case] = {"before": ref, "after": new, "base": base}
             for label, r in (("base", base), ("before", ref), ("after", new)):
                 if r is not None:
@@ -248,7 +267,8 @@ def main(argv=None) -> None:
         s = r["solver"]
         print(f"{case:<8s} {label:<6s} {s['kind']:<18s} {r['wall']:7.1f} {sum(r['iterations']):6d} "
               f"{s['solves']:6d} {s['time']:8.1f} {s['factorizations']:6d} {s['factor_time']:8.1f} "
-              f"{s['krylov_iterations']:6d} {r['peak_rss'] / 1e9:7.2f} {diff:8.1e}")
+              f"{s['krylov_iterations']:6d} {r['peak_rss'] / 1e9:7.2f} {diff:8.1e}"
+              + (f"  (walls {', '.join(f'{w:.1f}' for w in r['walls'])})" if len(r["walls"]) > 1 else ""))
     print()
     for case in args.cases:
         ref, new, base = results[case]["before"], results[case]["after"], results[case]["base"]
