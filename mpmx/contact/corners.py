@@ -76,17 +76,24 @@ def moved_corners(grid: StructuredGrid, x: np.ndarray, l: np.ndarray, C: np.ndar
 
 
 @_njit
-def _cell_and_basis(x, l, sign, X, origin, h, n, ijk, N):
-    """The cell ``ijk`` (3,) of the box ``x +/- l`` (3,) at its corner ``sign`` (3,) and the Q1
-    basis ``N`` (8,) of that cell at ``X`` (3,) (the rule of :func:`box_cells`)."""
-    xi = np.empty(3)
+def _box_span(x, l, origin, h, n, first, last):
+    """The first and last cells ``first``, ``last`` (3,) of the box ``x +/- l`` (3,) per axis
+    (the rule of :func:`box_cells`)."""
     for d in range(3):
         top = origin[d] + n[d] * h
         lo = min(max(x[d] - l[d], origin[d]), top)
         hi = min(max(x[d] + l[d], origin[d]), top)
-        first = min(max(np.int64(np.floor((lo - origin[d]) / h + SNAP)), 0), n[d] - 1)
-        last = max(min(max(np.int64(np.ceil((hi - origin[d]) / h - SNAP)) - 1, 0), n[d] - 1), first)
-        i = last if sign[d] > 0 else first
+        first[d] = min(max(np.int64(np.floor((lo - origin[d]) / h + SNAP)), 0), n[d] - 1)
+        last[d] = max(min(max(np.int64(np.ceil((hi - origin[d]) / h - SNAP)) - 1, 0), n[d] - 1), first[d])
+
+
+@_njit
+def _corner_basis(first, last, sign, X, origin, h, ijk, xi, N):
+    """The cell ``ijk`` (3,) of a box with the span ``first``, ``last`` (:func:`_box_span`) at
+    its corner ``sign`` (3,) and the Q1 basis ``N`` (8,) of that cell at ``X`` (3,) (``xi``:
+    scratch (3,))."""
+    for d in range(3):
+        i = last[d] if sign[d] > 0 else first[d]
         ijk[d] = i
         xi[d] = (X[d] - origin[d]) / h - i
     for a in range(8):
@@ -120,11 +127,15 @@ def corner_cells(keep, x, l, C, signs, origin, h, n, X, cell, nodes, N):
     (k, 8) and their Q1 basis at the corner ``N`` (k, 8), local tensor order."""
     m0, m1 = n[0] + 1, n[1] + 1
     ijk = np.empty(3, dtype=np.int64)
+    first = np.empty(3, dtype=np.int64)
+    last = np.empty(3, dtype=np.int64)
+    xi = np.empty(3)
     for r in range(keep.shape[0]):
         p, c = keep[r] // 8, keep[r] % 8
         for d in range(3):
             X[r, d] = C[p, c, d]
-        _cell_and_basis(x[p], l[p], signs[c], C[p, c], origin, h, n, ijk, N[r])
+        _box_span(x[p], l[p], origin, h, n, first, last)
+        _corner_basis(first, last, signs[c], C[p, c], origin, h, ijk, xi, N[r])
         cell[r] = ijk[0] + n[0] * (ijk[1] + n[1] * ijk[2])
         for a in range(8):
             nodes[r, a] = (ijk[0] + (a & 1)) + m0 * ((ijk[1] + ((a >> 1) & 1)) + m1 * (ijk[2] + ((a >> 2) & 1)))
@@ -137,10 +148,14 @@ def move_corners(x, l, C, signs, origin, h, n, local_block, du, out):
     ``local_block`` (-1: not on this rank, taken as still)."""
     m0, m1 = n[0] + 1, n[1] + 1
     ijk = np.empty(3, dtype=np.int64)
+    first = np.empty(3, dtype=np.int64)
+    last = np.empty(3, dtype=np.int64)
+    xi = np.empty(3)
     N = np.empty(8)
     for p in range(C.shape[0]):
+        _box_span(x[p], l[p], origin, h, n, first, last)  # once per GIMP
         for c in range(8):
-            _cell_and_basis(x[p], l[p], signs[c], C[p, c], origin, h, n, ijk, N)
+            _corner_basis(first, last, signs[c], C[p, c], origin, h, ijk, xi, N)
             u0 = u1 = u2 = 0.0
             for a in range(8):
                 node = (ijk[0] + (a & 1)) + m0 * ((ijk[1] + ((a >> 1) & 1)) + m1 * (ijk[2] + ((a >> 2) & 1)))
