@@ -64,9 +64,10 @@ def hertz_force() -> float:
 #: 31.922 N at kappa = 1.6e11 Pa/m, over 1 - 0.084 % for the penalty (``--penalty-check`` at
 #: level 2: 32.0662 N at kappa, 32.0905 N at 10 kappa)
 FEM_EXACT_SPHERE = 31.949
-#: the icosphere's facets against the exact sphere (``--facets``: the octree h/8 with 5, 6 and 7
-#: subdivisions, 33.9079, 34.3229, 34.4300 N, extrapolated at order 1.96 to 34.4672 N)
-FACET_FACTOR = 0.99581
+#: the icosphere's facets against the exact sphere (``--facets``, 25 Dec 2026, the contact corners
+#: as material points: the octree h/8 with 5, 6 and 7 subdivisions, 32.9112, 33.3176, 33.4164 N,
+#: extrapolated at order 2.04 to 33.448 N; with the box corners of before 0.99581)
+FACET_FACTOR = 0.99610
 #: the reference of the table: the FEM force for this bench's faceted sphere (6 subdivisions)
 FEM_REFERENCE = FEM_EXACT_SPHERE * FACET_FACTOR
 
