@@ -2,7 +2,9 @@
 
 Runs an input (default examples/strip_footing without output) until its K-th linear solve
 (default 40: the footing's 6th increment, GIMPs straddling), takes that Newton matrix with its
-Dirichlet rows and columns eliminated as the solver gets it (AIJ, block size 3), and factorises
+Dirichlet rows and columns eliminated as the solver gets it (AIJ, block size 3; since 25 Dec
+2026 the solver factorises a copy without the zeroed entries of those rows and columns, which
+the assembled pattern keeps: both are measured, the factorised one first), and factorises
 it with each variant, one after the other in this process: the first factorisation (analysis
 included), a numeric-only refactorisation of the same matrix object with new values, a
 triangular solve; medians of ``--repeat``. For MUMPS also the factor entries (INFOG(29)) and
@@ -38,7 +40,8 @@ VARIANTS = [
 
 
 def newton_matrix(path: Path, solve: int):
-    """The ``solve``-th Newton matrix of a run of ``path`` (serial), as scipy CSR, eliminated."""
+    """The ``solve``-th Newton matrix of a run of ``path`` (serial), as scipy CSR, eliminated:
+    (the copy the solver factorises, the assembled matrix with its zeroed entries)."""
     import scipy.sparse as sp
 
     import mpmx
@@ -51,7 +54,7 @@ def newton_matrix(path: Path, solve: int):
         x = original(self, A, rhs, fixed, *args, **kwargs)  # A: rows and columns eliminated
         taken["count"] = taken.get("count", 0) + 1
         if taken["count"] == solve:
-            taken["matrix"] = linear.to_scipy(A)
+            taken["matrix"] = linear.to_scipy(self._P), linear.to_scipy(A)
         return x
 
     linear.LinearSolver.solve = solve_and_take
@@ -61,7 +64,7 @@ def newton_matrix(path: Path, solve: int):
         linear.LinearSolver.solve = original
     if "matrix" not in taken:
         raise SystemExit(f"the run made {taken.get('count', 0)} solves, fewer than {solve}")
-    return sp.csr_matrix(taken["matrix"])
+    return tuple(sp.csr_matrix(M) for M in taken["matrix"])
 
 
 def measure(K, package: str, options: dict, repeat: int) -> dict | None:
@@ -140,12 +143,17 @@ def main() -> None:
 
         for stl in args.input.parent.glob("*.stl"):
             shutil.copy(stl, folder)
-    K = newton_matrix(path, args.solve)
-    print(f"{args.input} solve {args.solve}: {K.shape[0]:,} dofs, {K.nnz:,} entries ({K.nnz / K.shape[0]:.0f} per row)")
+    for label, K in zip(("factorised", "assembled"), newton_matrix(path, args.solve)):
+        print(f"{args.input} solve {args.solve}, {label}: {K.shape[0]:,} dofs, {K.nnz:,} entries "
+              f"({K.nnz / K.shape[0]:.0f} per row)")
+        table(K, args.repeat)
+
+
+def table(K, repeat: int) -> None:
     print(f"{'variant':<20s} {'first ms':>9s} {'numeric ms':>10s} {'solve ms':>9s} {'factor entries':>15s} "
           f"{'MFlop':>8s} {'GFlop/s':>8s} {'residual':>9s}")
     for name, package, options in VARIANTS:
-        m = measure(K, package, options, args.repeat)
+        m = measure(K, package, options, repeat)
         if m is None:
             print(f"{name:<20s} (not in this PETSc)")
             continue
@@ -153,7 +161,6 @@ def main() -> None:
         print(f"{name:<20s} {1e3 * m['first']:9.1f} {1e3 * m['numeric']:10.1f} {1e3 * m['solve']:9.2f} "
               f"{m.get('entries', float('nan')):15,.0f} {flops / 1e6 if flops else float('nan'):8.0f} "
               f"{flops / m['numeric'] / 1e9 if flops else float('nan'):8.1f} {m['residual']:9.1e}", flush=True)
-
 
 if __name__ == "__main__":
     main()

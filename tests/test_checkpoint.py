@@ -121,11 +121,11 @@ def test_restart_goes_on_with_the_solver_the_run_switched_to(tmp_path, monkeypat
     path = write_input(tmp_path / "a", edit)
     solve, calls = LinearSolver._solve, []
 
-    def indefinite_once(self, A, rhs, x):  # the 8th solve (increment 3) "meets" an indefinite matrix
+    def indefinite_once(self, A, rhs, x, fixed):  # the 8th solve (increment 3) "meets" an indefinite matrix
         calls.append(self.ksp.getType())
         if len(calls) == 8:
             return PETSc.KSP.ConvergedReason.DIVERGED_INDEFINITE_MAT
-        return solve(self, A, rhs, x)
+        return solve(self, A, rhs, x, fixed)
     monkeypatch.setattr(LinearSolver, "_solve", indefinite_once)
     full = mpmx.run(path, quiet=True)
     monkeypatch.undo()

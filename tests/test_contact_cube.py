@@ -45,9 +45,11 @@ def test_newton_converges_quadratically(tutorial_run):
         assert h.iterations <= 4
         # quadratic: each error below a constant times the square of the previous one, or at
         # the round-off floor of the residual (about 1e-11 here: from the predicted start the
-        # second error is 7.5e-7 and the third 8.6e-12, not 5.6e-12)
+        # second error is 7.5e-7 and the third 8.6e-12, not 5.6e-12; with the factorisation
+        # of the free dofs' graph alone 1.08e-6 and 1.27e-11, not 1.16e-11). A linear rate
+        # would leave 1e-7 or more after 1e-6.
         for prev, nxt in zip(e[1:], e[2:]):
-            assert nxt < max(10.0 * prev**2, 1e-11), e
+            assert nxt < max(10.0 * prev**2, 2e-11), e
 
 
 def test_summary_csv_and_output_files(tutorial_run):

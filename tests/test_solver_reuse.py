@@ -183,6 +183,56 @@ def test_exact_solves_of_one_pattern_reuse_the_analysis():
     assert _residual(wide, x, rhs) <= 1e-12 and solver.stats.numeric_only == 2
 
 
+def test_a_direct_solver_factorises_the_free_dofs_graph_alone():
+    """The zeroed rows and columns of the Dirichlet dofs stay in the assembled pattern; the
+    factorised copy leaves their off-diagonal entries out (the strip footing: 169,122 of
+    284,688 entries, half the factorisation's time), is the same matrix, takes each new
+    matrix's values in place while pattern and fixed dofs stay (numeric only), and is made
+    anew for other fixed dofs."""
+    import scipy.sparse as sp
+
+    from mpmx.fem import LinearSolver
+
+    m = 12  # a 5-point Laplacian on a 12 x 12 grid, its first and last grid rows held
+    T = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(m, m))
+    S = (sp.kron(T, sp.eye(m)) + sp.kron(sp.eye(m), T)).tocsr()
+    n = m * m
+    fixed = np.r_[np.arange(m), np.arange(n - m, n)].astype(np.int64)
+    free = np.setdiff1d(np.arange(n), fixed)
+    rhs_values = np.random.default_rng(1).normal(size=n)
+    solver = LinearSolver(MPI.COMM_SELF, "mumps")
+    for k, scale in enumerate((1.0, 3.0)):  # the same pattern twice: numeric only the second time
+        data = scale * S.data.copy()
+        A = PETSc.Mat().createAIJWithArrays((n, n), (S.indptr.astype(PETSc.IntType),
+                                                     S.indices.astype(PETSc.IntType), data),
+                                            comm=PETSc.COMM_SELF)
+        A.assemble()
+        rhs = PETSc.Vec().createSeq(n, comm=PETSc.COMM_SELF)
+        rhs.setArray(rhs_values.copy())
+        x = solver.solve(A, rhs, fixed)
+        Kf = (scale * S)[free][:, free].tocsc()
+        expected = sp.linalg.spsolve(Kf, rhs_values[free])
+        np.testing.assert_allclose(x.array[free], expected, rtol=1e-12)
+        assert np.all(x.array[fixed] == 0.0)
+        assert solver.stats.numeric_only == k
+        P = sp.csr_matrix(solver._P.getValuesCSR()[::-1], shape=(n, n))
+        coupled = np.isin(S.tocoo().row, fixed) | np.isin(S.tocoo().col, fixed)
+        off_diagonal = S.tocoo().row != S.tocoo().col
+        assert P.nnz == S.nnz - int(np.sum(coupled & off_diagonal))  # the fixed couplings left out
+        A_zeroed = sp.csr_matrix(A.getValuesCSR()[::-1], shape=(n, n))
+        assert abs(P - A_zeroed).max() == 0.0  # the same matrix
+    A.destroy()
+    B = PETSc.Mat().createAIJ((n, n), csr=(S.indptr.astype(PETSc.IntType), S.indices.astype(PETSc.IntType),
+                                           S.data), comm=PETSc.COMM_SELF)
+    rhs = PETSc.Vec().createSeq(n, comm=PETSc.COMM_SELF)
+    rhs.setArray(rhs_values.copy())
+    x = solver.solve(B, rhs, fixed[:m])  # other fixed dofs, the same pattern: a new copy
+    assert solver.stats.numeric_only == 1
+    keep = np.setdiff1d(np.arange(n), fixed[:m])
+    np.testing.assert_allclose(x.array[keep], sp.linalg.spsolve(S[keep][:, keep].tocsc(), rhs_values[keep]),
+                               rtol=1e-12)
+
+
 def test_forcing_terms():
     """Eisenstat-Walker choice 2 with its safeguards: the first tolerance, the ratio of the
     errors squared, never looser than ETA_MAX, and the end game against the Newton tolerance."""

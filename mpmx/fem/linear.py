@@ -165,6 +165,7 @@ class LinearSolver(KeptPreconditioner):
         self.package = kind[:-len("-reuse")] if kind in sm.REUSE else kind
         self._P = None  # the kept preconditioner matrix (reuse), its pattern key
         self._P_key = None
+        self._P_pattern = self._P_kept = self._P_values = None  # a direct solver's (_keep_copy)
         self._ready = False  # a kept preconditioner exists
         self._spent = 0  # excess Krylov iterations since the last set-up
         self._rate = None  # convergence factor per iteration of the last solve
@@ -263,7 +264,7 @@ class LinearSolver(KeptPreconditioner):
             values.update({"mat_mumps_icntl_35": 1, "mat_mumps_cntl_7": self.BLR_TOLERANCE})
         return self._options(values)
 
-    def _solve(self, A: PETSc.Mat, rhs: PETSc.Vec, x: PETSc.Vec) -> int:
+    def _solve(self, A: PETSc.Mat, rhs: PETSc.Vec, x: PETSc.Vec, fixed: np.ndarray) -> int:
         """One solve with a new factorisation (or AMG set-up) of ``A``. A direct solver
         factorises the kept copy of ``A`` (:meth:`_keep_copy`): numerically only while the
         pattern is the last one's (the Newton iterations of an increment)."""
@@ -272,7 +273,7 @@ class LinearSolver(KeptPreconditioner):
             if self.multigrid:
                 self.ksp.setOperators(A)
             else:
-                self.stats.numeric_only += int(self._keep_copy(A))
+                self.stats.numeric_only += int(self._keep_copy(A, fixed))
                 self.ksp.setOperators(self._P)
             self.ksp.setUp()
             self.stats.factor_time += time.perf_counter() - t0
@@ -328,7 +329,7 @@ class LinearSolver(KeptPreconditioner):
             return self._solve_reusing(A, rhs, x, fixed, rtol, true_residual)
         if self.multigrid:
             self._attach_modes(A, fixed)
-        reason = self._solve(A, rhs, x)
+        reason = self._solve(A, rhs, x, fixed)
         if reason in INDEFINITE and self.multigrid and self.symmetric:
             self._switch_to_gmres()
             x.set(0.0)

@@ -111,7 +111,7 @@ class KeptPreconditioner:
         pattern is the same (numeric factorisation only), else a new kept copy (collective)."""
         pc = self.ksp.getPC()
         pc.setReusePreconditioner(False)
-        same = self._keep_copy(A)
+        same = self._keep_copy(A, fixed)
         if self.multigrid:
             self._attach_modes(self._P, fixed)
         if self.geometric:  # (cg-gmg and gmg-reuse both keep _P)
@@ -131,22 +131,66 @@ class KeptPreconditioner:
         self._spent = 0
         self._rate = None
 
-    def _keep_copy(self, A: PETSc.Mat) -> bool:
+    def _keep_copy(self, A: PETSc.Mat, fixed: np.ndarray | None = None) -> bool:
         """Copy ``A`` into the kept matrix ``_P``: its values only when the pattern is the kept
         one's (a factorisation of ``_P`` is then numeric only: PETSc redoes the symbolic
         analysis for a new matrix object, even of the same pattern), else a new copy. Returns
-        whether the pattern was the same (collective)."""
-        key = _pattern_key(A)
+        whether the pattern was the same (collective).
+
+        For a direct solver, given the Dirichlet dofs ``fixed`` (owned, global), the copy leaves
+        out the entries that couple a fixed dof (zeroed rows and columns, but stored): the
+        factorisation then orders and fills the free dofs' graph alone. The strip footing's 846
+        fixed of 2,142 dofs held 169,122 of its 284,688 entries; MUMPS factorised it in 7.3 ms
+        in place of 16.6 ms (140 in place of 280 MFlop), the same matrix to the last bit."""
+        filtered = fixed is not None and not self.multigrid
+        key = _pattern_key(A) + ((zlib.crc32(np.ascontiguousarray(fixed).view(np.uint8)),)
+                                 if filtered else ())
         same = self._P is not None and key == self._P_key
-        if same:
+        if same and self._P_kept is not None:
+            values = A.getValuesCSR()[2]
+            if self._P_values is not None:  # serial: _P holds this array (no copy in PETSc)
+                np.take(values, self._P_kept, out=self._P_values)
+            else:
+                self._P.setValuesCSR(*self._P_pattern, values[self._P_kept])
+            self._P.assemble()  # (a new state: the next set-up factorises anew)
+        elif same:
             A.copy(self._P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
         else:
             if self._P is not None:
                 self._P.destroy()
-            self._P = A.duplicate(copy=True)
+            self._P_pattern = self._P_kept = self._P_values = None
+            if filtered:
+                self._P, self._P_pattern, self._P_kept, self._P_values = _without_fixed_couplings(A, fixed)
+            else:
+                self._P = A.duplicate(copy=True)
             self._P_key = key
             self._P_nnz = _nonzeros(A)
         return same
+
+
+def _without_fixed_couplings(A: PETSc.Mat, fixed: np.ndarray) -> tuple:
+    """A copy of ``A`` (AIJ, this rank's rows) without the off-diagonal entries of the rows and
+    columns of the ``fixed`` dofs (owned global dofs of each rank): the copy, the pattern
+    ``(indptr, indices)`` of its rows, the positions of its entries among ``A``'s local ones
+    and, in serial, the array of its values (which PETSc uses in place; None in parallel).
+    Collective."""
+    indptr, indices, data = A.getValuesCSR()  # this rank's rows, global columns
+    row0, row1 = A.getOwnershipRange()
+    comm = A.getComm().tompi4py()
+    is_fixed = np.zeros(A.getSize()[1], dtype=bool)
+    is_fixed[np.concatenate(comm.allgather(np.asarray(fixed, dtype=np.int64)))] = True
+    rows = np.repeat(np.arange(row0, row1), np.diff(indptr))
+    kept = np.flatnonzero(~(is_fixed[rows] | is_fixed[indices]) | (indices == rows))
+    counts = np.bincount(rows[kept] - row0, minlength=row1 - row0)
+    pattern = (np.concatenate(([0], np.cumsum(counts))).astype(PETSc.IntType),
+               indices[kept].astype(PETSc.IntType))
+    values = data[kept]
+    if comm.size == 1:
+        P = PETSc.Mat().createAIJWithArrays(A.getSize(), (*pattern, values), comm=PETSc.COMM_SELF)
+    else:
+        P, values = PETSc.Mat().createAIJ(size=A.getSizes(), csr=(*pattern, values), comm=A.getComm()), None
+    P.assemble()
+    return P, pattern, kept, values
 
 
 def _nonzeros(A: PETSc.Mat) -> float:
