@@ -140,11 +140,15 @@ class KeptPreconditioner:
         For a direct solver, given the Dirichlet dofs ``fixed`` (owned, global), the copy leaves
         out the entries that couple a fixed dof (zeroed rows and columns, but stored): the
         factorisation then orders and fills the free dofs' graph alone. The strip footing's 846
-        fixed of 2,142 dofs held 169,122 of its 284,688 entries; MUMPS factorised it in 7.3 ms
-        in place of 16.6 ms (140 in place of 280 MFlop), the same matrix to the last bit."""
+        fixed of 2,142 dofs held 169,122 of its 284,688 entries; MUMPS factorises it in 8.6 ms
+        in place of 17.5 ms (125 in place of 280 MFlop). Only stored zeros are left out: it is
+        the same matrix. A change of the fixed dofs on any rank makes a new copy on every rank."""
         filtered = fixed is not None and not self.multigrid
-        key = _pattern_key(A) + ((zlib.crc32(np.ascontiguousarray(fixed).view(np.uint8)),)
-                                 if filtered else ())
+        if filtered:
+            local = zlib.crc32(np.ascontiguousarray(fixed, dtype=np.int64).view(np.uint8))
+            key = _pattern_key(A) + tuple(A.getComm().tompi4py().allgather(local))
+        else:
+            key = _pattern_key(A)
         same = self._P is not None and key == self._P_key
         if same and self._P_kept is not None:
             values = A.getValuesCSR()[2]
