@@ -186,6 +186,15 @@ def test_the_near_couplings_smoother_on_2_and_3_ranks():
         assert ok == "OK" and int(iterations) <= 10 and 0.2 < float(share) < 0.3, (n, iterations, share)
 
 
+def test_a_direct_solve_whose_fixed_dofs_change_on_one_rank():
+    """tests/mpi/fixed_couplings.py: mumps factorises a copy without the fixed dofs' couplings;
+    when the fixed dofs change on the last rank alone (the pattern the same), every rank makes
+    the copy anew (numeric only for the third solve alone) and each solve is exact."""
+    for n in (2, 3):
+        ok, numeric_only = mpirun(n, HERE / "fixed_couplings.py", timeout=120).stdout.split()
+        assert ok == "OK" and int(numeric_only) == 1, (n, numeric_only)
+
+
 def pressed_sphere(d):
     """bench/newton_cost.py's sphere on 10^3 cells (3,993 dofs): meshes/sphere.stl pressed
     0.03 m in 3 increments into a Hencky block on rollers, cg-gmg. Its GIMPs straddle cell
