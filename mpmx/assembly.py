@@ -79,6 +79,9 @@ class StepSystem:
         self.bg = background
         self.grid: StructuredGrid = background.grid
         self.ghost_faces = ghost  # mpmx.fem.background.GhostFaces (face stencils) or None
+        #: (3,) int: displacement components held at every node of the step (:func:`held_components`;
+        #: set by the step's set-up): the compiled kernels leave their matrix entries out
+        self.held_components = np.zeros(3, dtype=np.int64)
         self.corners = corners if corners is not None and corners.size else None
         self.bodies: list[RigidBody] = list(bodies or [])
         self.timer = timer or Timer()

@@ -139,7 +139,7 @@ def _axpy3_4(dst, u, i, k, b, src, g0, g1, g2):
 @_njit(fastmath=True)
 def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, lin, codes, posmap, stride, ncodes,
                  tangent, f_int, data, F_out, J_out, be_out, sigma_out, Q_hint, Q_out,
-                 order, guest_gradS, guest_idx, guest_anchor, guest_lo):
+                 order, guest_gradS, guest_idx, guest_anchor, guest_lo, held):
     """One stencil group of Hencky GIMPs (sorted by anchor), with guests; see the module docstring.
 
     Inputs per GIMP p of the group (m of them, state index ``idx[p]``): ``gradS`` (m, s, 3),
@@ -169,6 +169,10 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
     Ke[u, t, i, k] = sum_jl gx_uj a_ijkl gx_tl runs over the stencil nodes t in blocks of 4 SIMD
     lanes (zero gradients outside the GIMP's nodes), from the block that holds u on: Ke is
     symmetric (Ke[u, t, i, k] = Ke[t, u, k, i]), and the flush mirrors the blocks left out.
+
+    ``held`` (3,) int: a displacement component held at every node of the step (1: the y of a
+    plane-strain slice on rollers) has no element-matrix entries computed, in its rows or its
+    columns (they stay zero; the solver zeroes those rows and columns all the same).
     """
     s = gradS.shape[1]
     nb = (s + 3) // 4
@@ -339,15 +343,23 @@ def hencky_group(du, local_block, gradS, idx, be_n, F_n, v_n, lam, mu, anchor, l
                 _flush(buf, current, lin, codes, posmap, stride, ncodes, data)
             current = an
         for i in range(3):
+            if held[i]:
+                continue
             for j in range(3):
                 for k in range(3):
+                    if held[k]:
+                        continue
                     for b in range(b0, b1):
                         _comb3_4(T, i, j, k, b, gxT, a[i, j, k, 0], a[i, j, k, 1], a[i, j, k, 2])
         for k in range(sp):
             u = lo + k
             g0, g1, g2 = gx[k, 0], gx[k, 1], gx[k, 2]
             for i in range(3):
+                if held[i]:
+                    continue
                 for kk in range(3):
+                    if held[kk]:
+                        continue
                     for b in range(u // 4, b1):
                         _axpy3_4(buf, u, i, kk, b, T, g0, g1, g2)
     if tangent and current >= 0:

@@ -257,7 +257,8 @@ def hencky_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.nda
                            g.anchor_node, lin, codes,
                            system.posmap, system.node_stride, system.codes, tangent,
                            f_int, values, trial.F, trial.J, trial.be, trial.sigma, trial.Q, trial.Q,
-                           order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo)
+                           order, guest.gradS, guest.gimps, run.guest_anchor, run.guest_lo,
+                           system.held_components)
         _inverted(system, run, order, bad)
 
     run_split(split, call, threads)
@@ -290,7 +291,7 @@ def plastic_passes(system, du: np.ndarray, trial, f_int: np.ndarray, data: np.nd
                               system.posmap, system.node_stride, system.codes, tangent,
                               f_int, values, trial.F, trial.J, trial.be, trial.sigma, trial.deps_p,
                               trial.Q, trial.Q, order, guest.gradS, guest.gimps, run.guest_anchor,
-                              run.guest_lo, *bar)
+                              run.guest_lo, *bar, system.held_components)
         _inverted(system, run, order, bad)
 
     run_split(split, call, threads)

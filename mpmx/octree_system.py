@@ -467,11 +467,12 @@ class OctreeStepSystem:
                       trial.F, trial.J, trial.be, trial.sigma)
             if props is None:
                 bad = hencky_group(du, table, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu, *common,
-                                   trial.Q, trial.Q, order, g.gradS[:0], none, none, none)
+                                   trial.Q, trial.Q, order, g.gradS[:0], none, none, none, np.zeros(3, dtype=np.int64))
             else:  # no F-bar on the octree
                 bad = principal_group(du, table, g.gradS, g.gimps, st.be, st.F, st.v, mat, props, *common,
                                       trial.deps_p, trial.Q, trial.Q, order, g.gradS[:0], none, none, none,
-                                      False, none_f, none_f, none, none_2, none_2, none_f, none_f, none_f)
+                                      False, none_f, none_f, none, none_2, none_2, none_f, none_f, none_f,
+                                      np.zeros(3, dtype=np.int64))
             if bad >= 0:
                 raise StepFailure(f"GIMP {int(st.gid[g.gimps[order[bad]]])} inverted (det F <= 0 or a "
                                   "non-positive eigenvalue of b_e)")

@@ -119,7 +119,7 @@ def principal_return(prop, eps, tau, eps_e, D):
 def principal_group(du, local_block, gradS, idx, be_n, F_n, v_n, mat, props, anchor, lin, codes,
                     posmap, stride, ncodes, tangent, f_int, data, F_out, J_out, be_out, sigma_out,
                     deps_out, Q_hint, Q_out, order, guest_gradS, guest_idx, guest_anchor, guest_lo,
-                    fbar, scale_bar, J_bar, cell_row, fidx, guest_fidx, H, G_cell, v_cell):
+                    fbar, scale_bar, J_bar, cell_row, fidx, guest_fidx, H, G_cell, v_cell, held):
     """One stencil group of GIMPs (sorted by anchor), with guests: the arguments of
     :func:`mpmx.compiled.hencky_group`, with the material of each GIMP (by state index) as a row
     ``mat[q]`` of ``props`` (:func:`material_table`) instead of its Lame constants, the plastic
@@ -134,8 +134,9 @@ def principal_group(du, local_block, gradS, idx, be_n, F_n, v_n, mat, props, anc
 
     The tangent a_ijkl = v/J c_ijkl + v sigma_jl delta_ik (- B_ij delta_kl) with c the spatial
     elasticity of the principal frame of b_e,trial (see :func:`mpmx.compiled.hencky_group`), now
-    with the consistent principal tangent D_alg of the return map. Returns the position in
-    ``order`` of the first inverted GIMP or -1.
+    with the consistent principal tangent D_alg of the return map. ``held`` as in
+    :func:`mpmx.compiled.hencky_group` (F-bar's cell terms keep every component). Returns the
+    position in ``order`` of the first inverted GIMP or -1.
     """
     s = gradS.shape[1]
     buf = np.zeros((s, 3, 3, s))  # summed element matrix [u, i, k, t]
@@ -333,8 +334,12 @@ def principal_group(du, local_block, gradS, idx, be_n, F_n, v_n, mat, props, anc
             lo_run, hi_run = s, 0
         lo_run, hi_run = min(lo_run, lo), max(hi_run, lo + sp)
         for i in range(3):
+            if held[i]:
+                continue
             for j in range(3):
                 for k in range(3):
+                    if held[k]:
+                        continue
                     a0, a1, a2 = a[i, j, k, 0], a[i, j, k, 1], a[i, j, k, 2]
                     for t in range(sp):
                         T[i, j, k, lo + t] = a0 * gx[t, 0] + a1 * gx[t, 1] + a2 * gx[t, 2]
@@ -342,7 +347,11 @@ def principal_group(du, local_block, gradS, idx, be_n, F_n, v_n, mat, props, anc
             u = lo + kk
             g0, g1, g2 = gx[kk, 0], gx[kk, 1], gx[kk, 2]
             for i in range(3):
+                if held[i]:
+                    continue
                 for k in range(3):
+                    if held[k]:
+                        continue
                     for t in range(lo, lo + sp):
                         buf[u, i, k, t] += g0 * T[i, 0, k, t] + g1 * T[i, 1, k, t] + g2 * T[i, 2, k, t]
     if tangent and current >= 0:

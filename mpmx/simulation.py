@@ -64,6 +64,17 @@ def corner_stiffness(model: Model, state: GimpState) -> np.ndarray:
     return out
 
 
+def held_components(bg, supported: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """(3,) int: 1 for a displacement component that ``fixed`` (owned global dofs) holds at
+    every ``supported`` node (structured ids) on every rank, such as the y of a plane-strain
+    slice with rollers on both y faces (collective)."""
+    dofs = bg.owned_node_dofs(supported).reshape(-1, 3)
+    held = np.all(np.isin(dofs, fixed), axis=0).astype(np.int64)
+    everywhere = np.empty_like(held)
+    bg.comm.Allreduce(held, everywhere, op=MPI.MIN)
+    return everywhere
+
+
 def locate_points(model: Model):
     """Stage 1: GIMP basis (local); active cells, cut cells (filled less than the ghost fill
     threshold: their faces carry the ghost penalty) and fill fractions (global)."""
@@ -197,6 +208,8 @@ def setup_step(model: Model, t_end: float, dt: float, log: RunLog) -> StepSetup:
         unsupported = bg.owned_node_dofs(np.flatnonzero(~supported))
         fixed = np.unique(np.concatenate([model.bc_dofs, unsupported]
                                          + ([system.fixed_dofs()] if model.free_steps else [])))
+        inner = getattr(system, "inner", system)  # (a CoupledSystem wraps the StepSystem)
+        inner.held_components = held_components(bg, np.flatnonzero(supported), fixed)
     system = step_system(model, system, fixed, t_end, dt)  # + the inertia in a dynamic stage
     return StepSetup(system=system, fixed=fixed, active_cells=active, fill=fill, n_isolated=n_isolated)
 

@@ -118,6 +118,38 @@ def test_fbar_tangent_matches_finite_difference(tmp_path):
     assert np.linalg.norm((plain - f_int)[free]) > 1e-3 * np.linalg.norm(f_int[free])
 
 
+@pytest.mark.parametrize("fbar", ["no", "yes"])
+def test_a_held_component_leaves_the_other_entries_as_they_were(tmp_path, fbar):
+    """A displacement component held at every node (the y of a plane-strain slice) has no
+    element-matrix entries computed by the compiled kernels (Hencky's, and the principal one of
+    F-bar): every entry outside its rows and columns is bit for bit the one of the full matrix,
+    so the solver's matrix, those rows and columns zeroed, is too."""
+    from mpmx.simulation import held_components
+
+    model = straddling_model(tmp_path)
+    model.config["Solver"]["F-bar"] = fbar
+    setup = setup_step(model, 1.0, 1.0, RunLog(quiet=True))
+    system = setup.system
+    assert list(system.held_components) == [0, 0, 0]  # rollers at the base only: none held
+    du = free_increment(system, setup.fixed, np.random.default_rng(3), 1e-3)[1]
+    system.eig_hint = None  # each evaluation's Jacobi iterations start alike (from the identity)
+    full = to_scipy(system.evaluate(du)[3]).toarray()
+    system.held_components = np.array([0, 1, 0], dtype=np.int64)
+    system.eig_hint = None
+    held = to_scipy(system.evaluate(du)[3]).toarray()
+    y = np.arange(full.shape[0]) % 3 == 1
+    np.testing.assert_array_equal(held[np.ix_(~y, ~y)], full[np.ix_(~y, ~y)])
+    gimp_part = full - held  # in the held rows and columns: the GIMPs' entries, left out
+    yy = np.abs(gimp_part[np.ix_(y, y)])
+    assert np.count_nonzero(yy > 1.0) > 100 and yy.max() > 1e3  # GIMP stiffness, N/m
+    # held_components: y is held when every supported node's y-dof is fixed
+    bg = model.background
+    nodes = np.arange(model.grid.num_nodes)
+    y_dofs = bg.owned_node_dofs(nodes).reshape(-1, 3)[:, 1]
+    assert list(held_components(bg, nodes, y_dofs)) == [0, 1, 0]
+    assert list(held_components(bg, nodes, y_dofs[1:])) == [0, 0, 0]
+
+
 def test_kept_slots_give_the_same_matrix(tmp_path, monkeypatch):
     """The numpy path keeps its stencil runs' and F-bar boxes' AIJ slots for the step
     (StepSystem.kept_slots): a later evaluation, at another du, gives the matrix and residual of
