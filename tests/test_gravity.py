@@ -41,6 +41,33 @@ def test_column_under_self_weight(tmp_path):
     assert np.sum(st.v * st.sigma[:, 2, 2]) / np.sum(st.v) == pytest.approx(-RHO * G * L / 2, rel=1e-3)
 
 
+def test_a_column_one_cell_across_is_the_wide_one(tmp_path):
+    """On rollers all round the column is one-dimensional. One cell across (x and y held at every
+    node: the kernels leave those components out of the element matrices) it settles as the
+    column two cells across (h = 0.1), to round-off, at every height."""
+    def narrow(d):
+        column(0.1)(d)
+        d["Mesh"].update({"domain size x": 0.1, "domain size y": 0.1})
+        d["Initial GIMP distribution"].update({"Initial GIMP distribution x": 0.1,
+                                               "Initial GIMP distribution y": 0.1})
+    wide = mpmx.run(write_input(tmp_path / "wide", column(0.1)), quiet=True).state
+    one = mpmx.run(write_input(tmp_path / "one", narrow), quiet=True).state
+    assert wide.size == 4 * one.size
+
+    def by_height(st):  # (heights, settlement at each, its spread over the GIMPs of that height)
+        z0, uz = np.round(st.X0[:, 2], 9), st.x[:, 2] - st.X0[:, 2]
+        heights = np.unique(z0)
+        per = [uz[z0 == z] for z in heights]
+        return heights, np.array([u.mean() for u in per]), max(np.ptp(u) for u in per)
+
+    zw, uw, spread_w = by_height(wide)
+    zo, uo, spread_o = by_height(one)
+    np.testing.assert_array_equal(zo, zw)
+    assert np.abs(uo).max() > 1e-6  # it settles (rho g L^2 / (2 M): about 1e-5 m)
+    np.testing.assert_allclose(uo, uw, rtol=1e-9, atol=0)
+    assert max(spread_w, spread_o) < 1e-9 * np.abs(uw).max()
+
+
 def test_uniform_traction_on_a_named_plane(tmp_path):
     """A 1e5 Pa nominal pressure on the top face of a confined column: sigma_zz = -1e5 Pa
     everywhere (the area does not change), and the FEM twin agrees."""
