@@ -162,5 +162,6 @@ def table(K, repeat: int) -> None:
               f"{m.get('entries', float('nan')):15,.0f} {flops / 1e6 if flops else float('nan'):8.0f} "
               f"{flops / m['numeric'] / 1e9 if flops else float('nan'):8.1f} {m['residual']:9.1e}", flush=True)
 
+
 if __name__ == "__main__":
     main()

@@ -460,6 +460,7 @@ class OctreeStepSystem:
             props, mat = material_table(self.materials), np.ascontiguousarray(st.material, dtype=np.int64)
         tables, split, threads = self.kernel_plan()
         tangent, values = data is not None, data if data is not None else np.zeros(0)
+        nothing_held = np.zeros(3, dtype=np.int64)  # (the kernels' held components: none here)
 
         def call(gi, order):
             g, (anchor, table, lin, codes, posmap, stride) = self.basis.groups[gi], tables[gi]
@@ -467,12 +468,12 @@ class OctreeStepSystem:
                       trial.F, trial.J, trial.be, trial.sigma)
             if props is None:
                 bad = hencky_group(du, table, g.gradS, g.gimps, st.be, st.F, st.v, lam, mu, *common,
-                                   trial.Q, trial.Q, order, g.gradS[:0], none, none, none, np.zeros(3, dtype=np.int64))
+                                   trial.Q, trial.Q, order, g.gradS[:0], none, none, none, nothing_held)
             else:  # no F-bar on the octree
                 bad = principal_group(du, table, g.gradS, g.gimps, st.be, st.F, st.v, mat, props, *common,
                                       trial.deps_p, trial.Q, trial.Q, order, g.gradS[:0], none, none, none,
                                       False, none_f, none_f, none, none_2, none_2, none_f, none_f, none_f,
-                                      np.zeros(3, dtype=np.int64))
+                                      nothing_held)
             if bad >= 0:
                 raise StepFailure(f"GIMP {int(st.gid[g.gimps[order[bad]]])} inverted (det F <= 0 or a "
                                   "non-positive eigenvalue of b_e)")

@@ -34,6 +34,37 @@ def to_scipy(A: PETSc.Mat) -> sp.csr_matrix:
     return sp.csr_matrix((data, indices, indptr), shape=A.getSize())
 
 
+class EntrySubset:
+    """A matrix of some of the stored entries of ``A``: this rank's rows, the entries at the
+    positions ``kept`` (sorted) of its local CSR ``indices``/``data`` (:meth:`PETSc.Mat.getValuesCSR`),
+    rows by ``kept_indptr``. :meth:`update` takes a later matrix of ``A``'s pattern: the values
+    in place, so that a factorisation of :attr:`mat` redoes its numbers only. In serial PETSc
+    uses the values array itself (one ``np.take``); in parallel they go in by ``setValuesCSR``.
+    Collective (the parallel matrix)."""
+
+    def __init__(self, A: PETSc.Mat, indices: np.ndarray, data: np.ndarray, kept_indptr: np.ndarray,
+                 kept: np.ndarray):
+        self.kept = kept
+        self.pattern = (np.asarray(kept_indptr, dtype=PETSc.IntType), indices[kept].astype(PETSc.IntType))
+        values = data[kept]
+        if A.getComm().getSize() == 1:
+            self.mat = PETSc.Mat().createAIJWithArrays(A.getSize(), (*self.pattern, values), comm=PETSc.COMM_SELF)
+            self._values = values
+        else:
+            self.mat = PETSc.Mat().createAIJ(size=A.getSizes(), csr=(*self.pattern, values), comm=A.getComm())
+            self._values = None
+        self.mat.assemble()
+
+    def update(self, A: PETSc.Mat) -> None:
+        """The values of ``A`` (the pattern of the matrix this subset was made of) at ``kept``."""
+        values = A.getValuesCSR()[2]
+        if self._values is not None:
+            np.take(values, self.kept, out=self._values)
+        else:
+            self.mat.setValuesCSR(*self.pattern, values[self.kept])
+        self.mat.assemble()  # a new state: the next set-up redoes the numbers
+
+
 class DistributedSystem:
     """Maps between a rank's touched blocks (local arrays) and the global PETSc objects."""
 

@@ -165,7 +165,7 @@ class LinearSolver(KeptPreconditioner):
         self.package = kind[:-len("-reuse")] if kind in sm.REUSE else kind
         self._P = None  # the kept preconditioner matrix (reuse), its pattern key
         self._P_key = None
-        self._P_pattern = self._P_kept = self._P_values = None  # a direct solver's (_keep_copy)
+        self._P_subset = None  # a direct solver's _P: A without the fixed couplings (_keep_copy)
         self._ready = False  # a kept preconditioner exists
         self._spent = 0  # excess Krylov iterations since the last set-up
         self._rate = None  # convergence factor per iteration of the last solve
@@ -404,7 +404,7 @@ class LinearSolver(KeptPreconditioner):
             self.levels.forget()  # new levels at the next set-up
         if self._P is not None:
             self._P.destroy()
-            self._P = None
+            self._P = self._P_subset = None
         self._P_key = None
         self._ready = False
         self._spent = 0
@@ -430,7 +430,7 @@ class LinearSolver(KeptPreconditioner):
             self.levels.destroy()
         if self._P is not None:
             self._P.destroy()
-            self._P = None
+            self._P = self._P_subset = None
         if self.ksp_residual is not None:
             self.ksp_residual.destroy()
         self.ksp.destroy()

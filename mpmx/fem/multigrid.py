@@ -217,8 +217,8 @@ class KeptLevels:
         self.key = None  # the pattern they were made for (None: make new ones)
         self.fine = None  # the kept matrix they were made on (the caller's)
         self.smoother = None  # the finest smoother's matrix (near couplings), the kept
-        self.smoother_key = None  # matrix's pattern it was made for, its CSR pattern (indptr,
-        self.smoother_pattern = self.smoother_kept = None  # indices), its entries' positions there
+        self.smoother_key = None  # matrix's pattern it was made for, and its entries there
+        self.smoother_entries = None  # (mpmx.fem.distributed.EntrySubset)
 
     def prepare(self, ksp, fine, key, symmetric: bool, configure) -> None:
         """Levels for setting ``ksp`` (PCMG) up on the kept matrix ``fine`` of pattern ``key``:
@@ -260,9 +260,7 @@ class KeptLevels:
             if entries * SMOOTHER_MAX_KEPT > NEAR_PER_ROW * fine.getSize()[0]:
                 self._make_smoother(fine)
         elif self.smoother is not None:  # the same pattern: its values redone in place
-            data = fine.getValuesCSR()[2]
-            self.smoother.setValuesCSR(*self.smoother_pattern, data[self.smoother_kept])
-            self.smoother.assemble()
+            self.smoother_entries.update(fine)
         finest.setOperators(fine, fine if self.smoother is None else self.smoother)
 
     def _make_smoother(self, fine) -> None:
@@ -270,8 +268,8 @@ class KeptLevels:
         positions in its entries for the later matrices of its pattern; none when they are
         more than :data:`SMOOTHER_MAX_KEPT` of its entries over all ranks (collective)."""
         from mpi4py import MPI
-        from petsc4py import PETSc
 
+        from mpmx.fem.distributed import EntrySubset
         from mpmx.fem.near_couplings import smoother_pattern
 
         indptr, indices, data = fine.getValuesCSR()  # this rank's rows, global columns
@@ -280,15 +278,13 @@ class KeptLevels:
         counts = self.comm.allreduce(np.array([kept.size, indices.size], dtype=np.int64), op=MPI.SUM)
         if counts[0] > SMOOTHER_MAX_KEPT * counts[1]:
             return
-        self.smoother_pattern, self.smoother_kept = (near_indptr, indices[kept]), kept
-        self.smoother = PETSc.Mat().createAIJ(size=fine.getSizes(), csr=(*self.smoother_pattern, data[kept]),
-                                              comm=fine.getComm())
-        self.smoother.assemble()
+        self.smoother_entries = EntrySubset(fine, indices, data, near_indptr, kept)
+        self.smoother = self.smoother_entries.mat
 
     def _drop_smoother(self) -> None:
         if self.smoother is not None:
             self.smoother.destroy()
-        self.smoother = self.smoother_key = self.smoother_pattern = self.smoother_kept = None
+        self.smoother = self.smoother_key = self.smoother_entries = None
 
     def forget(self) -> None:
         """New levels at the next set-up (a checkpoint: a restarted run starts so)."""

@@ -10,6 +10,8 @@ import zlib
 import numpy as np
 from petsc4py import PETSc
 
+from mpmx.fem.distributed import EntrySubset
+
 
 #: KSP reasons of a CG that met a matrix or preconditioner that is not positive definite (and
 #: of an incomplete Cholesky smoother that failed on one)
@@ -131,70 +133,48 @@ class KeptPreconditioner:
         self._spent = 0
         self._rate = None
 
-    def _keep_copy(self, A: PETSc.Mat, fixed: np.ndarray | None = None) -> bool:
+    def _keep_copy(self, A: PETSc.Mat, fixed: np.ndarray) -> bool:
         """Copy ``A`` into the kept matrix ``_P``: its values only when the pattern is the kept
         one's (a factorisation of ``_P`` is then numeric only: PETSc redoes the symbolic
         analysis for a new matrix object, even of the same pattern), else a new copy. Returns
         whether the pattern was the same (collective).
 
-        For a direct solver, given the Dirichlet dofs ``fixed`` (owned, global), the copy leaves
-        out the entries that couple a fixed dof (zeroed rows and columns, but stored): the
-        factorisation then orders and fills the free dofs' graph alone. The strip footing's 846
-        fixed of 2,142 dofs held 169,122 of its 284,688 entries; MUMPS factorises it in 8.6 ms
-        in place of 17.5 ms (125 in place of 280 MFlop). Only stored zeros are left out: it is
-        the same matrix. A change of the fixed dofs on any rank makes a new copy on every rank."""
-        filtered = fixed is not None and not self.multigrid
-        if filtered:
-            local = zlib.crc32(np.ascontiguousarray(fixed, dtype=np.int64).view(np.uint8))
-            key = _pattern_key(A) + tuple(A.getComm().tompi4py().allgather(local))
-        else:
-            key = _pattern_key(A)
+        For a direct solver the copy leaves out the entries that couple a Dirichlet dof of
+        ``fixed`` (owned, global: zeroed rows and columns, but stored), so the factorisation
+        orders and fills the free dofs' graph alone (:class:`~mpmx.fem.distributed.EntrySubset`).
+        The strip footing's 846 fixed of 2,142 dofs held 169,122 of its 284,688 entries; MUMPS
+        factorises it in 8.6 ms in place of 17.5 ms (125 in place of 280 MFlop). Only stored
+        zeros are left out: it is the same matrix. A change of the fixed dofs on any rank makes
+        a new copy on every rank (the key holds each rank's)."""
+        filtered = not self.multigrid
+        extra = zlib.crc32(np.ascontiguousarray(fixed, dtype=np.int64).view(np.uint8)) if filtered else 0
+        key = _pattern_key(A, extra)
         same = self._P is not None and key == self._P_key
-        if same and self._P_kept is not None:
-            values = A.getValuesCSR()[2]
-            if self._P_values is not None:  # serial: _P holds this array (no copy in PETSc)
-                np.take(values, self._P_kept, out=self._P_values)
-            else:
-                self._P.setValuesCSR(*self._P_pattern, values[self._P_kept])
-            self._P.assemble()  # (a new state: the next set-up factorises anew)
+        if same and self._P_subset is not None:
+            self._P_subset.update(A)
         elif same:
             A.copy(self._P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
         else:
             if self._P is not None:
                 self._P.destroy()
-            self._P_pattern = self._P_kept = self._P_values = None
-            if filtered:
-                self._P, self._P_pattern, self._P_kept, self._P_values = _without_fixed_couplings(A, fixed)
-            else:
-                self._P = A.duplicate(copy=True)
+            self._P_subset = _without_fixed_couplings(A, fixed) if filtered else None
+            self._P = self._P_subset.mat if filtered else A.duplicate(copy=True)
             self._P_key = key
             self._P_nnz = _nonzeros(A)
         return same
 
 
-def _without_fixed_couplings(A: PETSc.Mat, fixed: np.ndarray) -> tuple:
-    """A copy of ``A`` (AIJ, this rank's rows) without the off-diagonal entries of the rows and
-    columns of the ``fixed`` dofs (owned global dofs of each rank): the copy, the pattern
-    ``(indptr, indices)`` of its rows, the positions of its entries among ``A``'s local ones
-    and, in serial, the array of its values (which PETSc uses in place; None in parallel).
-    Collective."""
+def _without_fixed_couplings(A: PETSc.Mat, fixed: np.ndarray) -> EntrySubset:
+    """``A`` (AIJ, this rank's rows) without the off-diagonal entries of the rows and columns of
+    the ``fixed`` dofs (owned global dofs of each rank). Collective."""
     indptr, indices, data = A.getValuesCSR()  # this rank's rows, global columns
     row0, row1 = A.getOwnershipRange()
-    comm = A.getComm().tompi4py()
     is_fixed = np.zeros(A.getSize()[1], dtype=bool)
-    is_fixed[np.concatenate(comm.allgather(np.asarray(fixed, dtype=np.int64)))] = True
+    is_fixed[np.concatenate(A.getComm().tompi4py().allgather(np.asarray(fixed, dtype=np.int64)))] = True
     rows = np.repeat(np.arange(row0, row1), np.diff(indptr))
     kept = np.flatnonzero(~(is_fixed[rows] | is_fixed[indices]) | (indices == rows))
     counts = np.bincount(rows[kept] - row0, minlength=row1 - row0)
-    pattern = (np.concatenate(([0], np.cumsum(counts))).astype(PETSc.IntType),
-               indices[kept].astype(PETSc.IntType))
-    values = data[kept]
-    if comm.size == 1:
-        P = PETSc.Mat().createAIJWithArrays(A.getSize(), (*pattern, values), comm=PETSc.COMM_SELF)
-    else:
-        P, values = PETSc.Mat().createAIJ(size=A.getSizes(), csr=(*pattern, values), comm=A.getComm()), None
-    P.assemble()
-    return P, pattern, kept, values
+    return EntrySubset(A, indices, data, np.concatenate(([0], np.cumsum(counts))), kept)
 
 
 def _nonzeros(A: PETSc.Mat) -> float:
@@ -212,9 +192,10 @@ def _iterations(rtol: float, rate: float) -> float:
     return max(np.log(rtol) / np.log(rate), 1.0)
 
 
-def _pattern_key(A: PETSc.Mat) -> tuple:
+def _pattern_key(A: PETSc.Mat, extra: int = 0) -> tuple:
     """A fingerprint of the sparsity pattern of ``A``: sizes and a checksum of its local CSR
-    structure, gathered over the ranks (collective)."""
+    structure, with this rank's ``extra`` (a checksum of its fixed dofs), gathered over the
+    ranks (collective)."""
     try:
         indptr, indices = A.getRowIJ()  # sequential AIJ: the structure alone
     except PETSc.Error:
@@ -222,6 +203,6 @@ def _pattern_key(A: PETSc.Mat) -> tuple:
     if indptr is None or indices is None:  # distributed: not supported
         indptr, indices, _ = A.getValuesCSR()
     local = (zlib.crc32(np.ascontiguousarray(indptr).view(np.uint8))
-             ^ (zlib.crc32(np.ascontiguousarray(indices).view(np.uint8)) << 1), int(indices.size))
+             ^ (zlib.crc32(np.ascontiguousarray(indices).view(np.uint8)) << 1), int(indices.size), extra)
     comm = A.getComm().tompi4py()
     return (A.getSize(), A.getBlockSize(), tuple(comm.allgather(local)))
